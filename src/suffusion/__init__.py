@@ -1,0 +1,54 @@
+"""suffusion: the Chang & Hicher contact-plane model of granular soil with particle removal.
+
+Quick start::
+
+    import suffusion as sf
+    prog = sf.Programme.from_dict({...})   # or sf.load_programme("prog.toml")
+    result = sf.run(prog)
+"""
+
+from __future__ import annotations
+
+__version__ = "0.1.0"
+
+from .driver import run_programme as run
+from .errors import (
+    InputError,
+    MaterialError,
+    NumericalFailure,
+    ProgrammeError,
+    RuleError,
+    SettingsError,
+    SuffusionError,
+)
+from .material import PRESETS, Material, get_preset
+from .material_point import Increment, MaterialPoint, Outcome
+from .programme import Initial, Programme, Settings, Step
+from .result import Result
+from .rules import IntegrationRule, available_rules, get_rule
+
+__all__ = [
+    "PRESETS",
+    "Increment",
+    "Initial",
+    "InputError",
+    "IntegrationRule",
+    "Material",
+    "MaterialError",
+    "MaterialPoint",
+    "NumericalFailure",
+    "Outcome",
+    "Programme",
+    "ProgrammeError",
+    "Result",
+    "RuleError",
+    "Settings",
+    "SettingsError",
+    "Step",
+    "SuffusionError",
+    "__version__",
+    "available_rules",
+    "get_preset",
+    "get_rule",
+    "run",
+]

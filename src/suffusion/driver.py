@@ -1,0 +1,533 @@
+"""The driver: integrates a programme on the material point.
+
+Each step is turned into linear constraints on (d sigma, d eps) per unit of a driving
+variable t (eps_a, p' in kPa, fe, or the time of a mixed step), see :func:`step_control`.
+The step advances in output increments of t; each output increment is integrated in
+substeps whose size is set by the local error estimate (Sloan et al. 2001: accept when
+the relative difference between the second- and first-order strain estimates is below
+``stol``, resize by ``0.9 sqrt(stol/err)``). Targets that are not the driving variable
+are hit by regula falsi on the last increment. The second-order work is evaluated on
+every substep; its first non-positive value (interpolated) is the onset of instability.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ProgrammeError
+from .material_point import Increment, MaterialPoint
+from .model import State
+from .programme import Programme, Settings, Step
+from .result import Event, Result, row_from_state
+from .tensors import SQRT2, triaxial_quantities
+
+KPA = 1.0e3
+
+# Mandel indices
+_S11, _S22, _S33, _S23, _S13, _S12 = range(6)
+
+
+@dataclass
+class StepControl:
+    """Constraints of one step: P d sigma_M + Q d eps_M = r dt, d fe = dfe_dt dt."""
+
+    P: np.ndarray
+    Q: np.ndarray
+    r: np.ndarray
+    dfe_dt: float
+    t_name: str  # the driving column ("eps_a", "p_kPa", "fe", "time")
+    sign: float  # +1 or -1: direction of the driving variable
+    increment: float  # output increment of t (user units, > 0)
+    strain_driven: bool
+    stress_changes: bool  # False for erosion at constant stress (no d2W check)
+
+
+def _shear_rows(P):
+    for k in (_S23, _S13, _S12):
+        P[k, k] = 1.0
+
+
+def _direction_from_targets(step: Step, row: dict, keys: tuple[str, ...], words, default) -> float:
+    """Sign of the driving variable from the targets on ``keys`` (in order) or ``direction``."""
+    if step.direction is not None:
+        return 1.0 if step.direction == words[0] else -1.0
+    sign = None
+    for k in keys:
+        if k in step.until:
+            d = step.until[k] - row[k]
+            if d == 0.0:
+                continue
+            s = 1.0 if d > 0 else -1.0
+            if k in ("p_kPa",) and step.kind == "constant_q":
+                s = s  # p rises with t
+            if sign is not None and s != sign:
+                raise ProgrammeError(
+                    f"steps.until.{k}",
+                    step.until[k],
+                    "a target on the same side as the step's other targets "
+                    f"(current {k} = {row[k]:.6g}); give 'direction' to disambiguate",
+                )
+            sign = s
+    return default if sign is None else sign
+
+
+def step_control(step: Step, row: dict, settings: Settings) -> StepControl:
+    """Translate a step into constraints, a driving variable and a direction."""
+    P = np.zeros((6, 6))
+    Q = np.zeros((6, 6))
+    r = np.zeros(6)
+    kind = step.kind
+    inc = step.increment
+    if kind in ("isotropic", "constant_q"):
+        P = np.eye(6)
+        r[:3] = KPA  # d sigma = dp' I, per kPa of p'
+        if kind == "isotropic":
+            sign = _direction_from_targets(step, row, ("p_kPa",), ("loading", "unloading"), 1.0)
+        else:
+            sign = _direction_from_targets(step, row, ("p_kPa",), ("increase", "decrease"), -1.0)
+            if step.direction is not None:
+                sign = -1.0 if step.direction == "decrease" else 1.0
+        return StepControl(P, Q, r * sign, 0.0, "p_kPa", sign, inc or settings.d_p_kPa, False, True)
+    if kind == "erosion":
+        return StepControl(np.eye(6), Q, r, 1.0, "fe", 1.0, inc or settings.d_fe, False, False)
+    if kind == "oedometer":
+        Q[_S11, _S11] = 1.0
+        Q[_S22, _S22] = 1.0
+        Q[_S33, _S33] = 1.0
+        _shear_rows(P)
+        sign = _direction_from_targets(
+            step, row, ("eps_a", "sigma_a_kPa", "p_kPa", "q_kPa"), ("loading", "unloading"), 1.0
+        )
+        r[_S33] = sign
+        return StepControl(P, Q, r, 0.0, "eps_a", sign, inc or settings.d_eps / 2, True, True)
+    if kind == "drained_triaxial":
+        P[_S11, _S11] = 1.0
+        P[_S22, _S22] = 1.0
+        Q[_S33, _S33] = 1.0
+        _shear_rows(P)
+        sign = _direction_from_targets(
+            step, row, ("eps_a", "q_kPa", "eta"), ("compression", "extension"), 1.0
+        )
+        r[_S33] = sign
+        return StepControl(P, Q, r, 0.0, "eps_a", sign, inc or settings.d_eps, True, True)
+    if kind == "undrained_triaxial":
+        Q[_S33, _S33] = 1.0
+        Q[_S22, :3] = 1.0  # d eps_v = 0
+        P[_S11, _S11] = 1.0
+        P[_S11, _S22] = -1.0  # d sigma_11 = d sigma_22
+        _shear_rows(P)
+        sign = _direction_from_targets(
+            step, row, ("eps_a", "q_kPa", "eta"), ("compression", "extension"), 1.0
+        )
+        r[_S33] = sign
+        return StepControl(P, Q, r, 0.0, "eps_a", sign, inc or settings.d_eps, True, True)
+    if kind == "mixed":
+        comp = {
+            "11": (_S11, 1.0),
+            "22": (_S22, 1.0),
+            "33": (_S33, 1.0),
+            "23": (_S23, SQRT2),
+            "13": (_S13, SQRT2),
+            "12": (_S12, SQRT2),
+        }
+        for i, rowc in enumerate(step.constraints):
+            for key, a in rowc.items():
+                if key == "value":
+                    r[i] = a
+                elif key.startswith("dsigma_"):
+                    k, w = comp[key[7:9]]
+                    P[i, k] += a / KPA / w  # coefficient per kPa of the tensor component
+                else:
+                    k, w = comp[key[5:7]]
+                    Q[i, k] += a / w
+        M = np.hstack([P * KPA, Q])
+        if np.linalg.matrix_rank(M, tol=1e-9 * max(1.0, np.abs(M).max())) < 6:
+            raise ProgrammeError(
+                "steps.constraints",
+                [dict(c) for c in step.constraints],
+                "six independent rows (these are linearly dependent: the step is singular)",
+            )
+        return StepControl(
+            P, Q, r, step.erosion, "time", 1.0, inc or settings.d_time, bool(np.any(Q)), True
+        )
+    raise ProgrammeError("steps.kind", kind, "a known step kind")  # pragma: no cover
+
+
+class _Integrator:
+    """Substepped integration of output increments with events."""
+
+    def __init__(self, mp: MaterialPoint, settings: Settings):
+        self.mp = mp
+        self.s = settings
+        self.h = 1.0  # last substep size (fraction of an output increment)
+        self.stats = {
+            "substeps": 0,
+            "rejected": 0,
+            "iterations": 0,
+            "max_residual": 0.0,
+            "min_h": 1.0,
+        }
+
+    def integrate(self, state: State, ctrl: StepControl, dt: float):
+        """Integrate one output increment of size dt (user units, signed by ctrl).
+
+        Returns (state, substep_records, failure_reason); substep_records is a list of
+        (t_start, t_end, d2W, d2W_norm, state_start) with t in fractions of the increment.
+        """
+        s = self.s
+        t_done = 0.0
+        h = min(self.h, 1.0)
+        records = []
+        n_sub = 0
+        while t_done < 1.0 - 1e-14:
+            h = min(h, 1.0 - t_done)
+            if n_sub >= s.max_substeps:
+                return state, records, "substeps"
+            inc = Increment(ctrl.P, ctrl.Q, ctrl.r * dt * h, ctrl.dfe_dt * dt * h)
+            out = self.mp.integrate(
+                state,
+                inc,
+                s.stol,
+                s.eps_abs,
+                s.newton_tol,
+                s.newton_max_iter,
+                s.e_tol,
+                s.e_max_iter,
+            )
+            n_sub += 1
+            if out.status == "failed" or (out.status == "unreliable" and h > s.h_min):
+                self.stats["rejected"] += 1
+                h *= out.step_factor if out.status == "unreliable" else 0.25
+                if h < s.h_min:
+                    self.stats["min_h"] = min(self.stats["min_h"], h)
+                    return state, records, out.reason or "tolerance"
+                continue
+            d2w = float(out.dsigma @ out.deps)
+            nrm = float(np.linalg.norm(out.dsigma) * np.linalg.norm(out.deps))
+            records.append(
+                (t_done, t_done + h, d2w, d2w / nrm if nrm > 0 else 0.0, state, out.state)
+            )
+            state = out.state
+            t_done += h
+            self.stats["substeps"] += 1
+            self.stats["iterations"] += out.iterations
+            self.stats["max_residual"] = max(self.stats["max_residual"], out.residual)
+            self.stats["min_h"] = min(self.stats["min_h"], h)
+            self.h = h
+            h *= out.step_factor
+        self.h = min(max(h, s.h_min), 1.0)
+        return state, records, ""
+
+
+def run_programme(
+    programme: Programme,
+    progress: Callable[[float], None] | None = None,
+    mp: MaterialPoint | None = None,
+) -> Result:
+    """Run all steps of ``programme``; never raises for the material's own failure.
+
+    The result's status is "completed", "plastic_limit" (reached before a target it was
+    not told to stop at), "cap_hit" (a safety cap) or "failed" (numerical failure).
+    Raises :class:`~suffusion.errors.ProgrammeError` for a step that cannot be set up.
+    """
+    s = programme.settings
+    mat = programme.material
+    if mp is None:
+        mp = MaterialPoint(mat, s.rule, s.backend)
+    sa, sr = programme.initial.stresses_kPa
+    sigma0 = np.diag([sr, sr, sa]) * KPA
+    state = mp.initial_state(sigma0, programme.initial.e, programme.initial.fe)
+    result = Result(programme)
+    u0 = {"base_p": 0.0, "base_q": 0.0}
+    if mp.utilisation(state) >= 1.0:
+        raise ProgrammeError(
+            "initial",
+            programme.initial.to_dict(),
+            "a stress state inside the plastic limit of the material at this void ratio",
+        )
+    row = row_from_state(state, 0, "initial", 0.0, None, None, 0.0, mp)
+    result.add_row(row)
+    integ = _Integrator(mp, s)
+    n_steps = len(programme.steps)
+    for i_step, step in enumerate(programme.steps, start=1):
+        status = _run_step(step, i_step, state, row, mp, integ, result, u0, progress, n_steps)
+        state, row, outcome = status
+        result.diagnostics.append(dict(integ.stats, step=i_step, kind=step.kind, outcome=outcome))
+        integ.stats = {
+            "substeps": 0,
+            "rejected": 0,
+            "iterations": 0,
+            "max_residual": 0.0,
+            "min_h": 1.0,
+        }
+        if outcome not in ("target", "event"):
+            result.status = {"plastic_limit": "plastic_limit", "cap": "cap_hit"}.get(
+                outcome, "failed"
+            )
+            break
+    else:
+        result.status = "completed"
+    if progress:
+        progress(1.0)
+    result.finalise(mp)
+    return result
+
+
+def _u_of(step: Step, sig, base_p, base_q) -> float:
+    tq = triaxial_quantities(sig, np.zeros((3, 3)))
+    if step.kind == "undrained_triaxial":
+        return ((tq["q"] - base_q) / 3.0 - (tq["p"] - base_p)) / KPA
+    if step.kind == "constant_q":
+        return -(tq["p"] - base_p) / KPA
+    return 0.0
+
+
+def _run_step(step, i_step, state, row, mp, integ, result, u0, progress, n_steps):
+    s = integ.s
+    ctrl = step_control(step, row, s)
+    tq0 = triaxial_quantities(state.sigma, state.eps)
+    base_p, base_q = tq0["p"], tq0["q"]
+
+    def make_row(st, t, d_sig, d_eps):
+        u = _u_of(step, st.sigma, base_p, base_q)
+        return row_from_state(st, i_step, step.kind, u, d_sig, d_eps, t, mp)
+
+    # stress-driven steps: check the target is compressive before running
+    if not ctrl.strain_driven and ctrl.t_name == "p_kPa" and "p_kPa" in step.until:
+        dp = (step.until["p_kPa"] - row["p_kPa"]) * KPA
+        lowest = min(np.linalg.eigvalsh(state.sigma)) + dp
+        if lowest <= 0.0:
+            raise ProgrammeError(
+                f"steps[{i_step - 1}].until.p_kPa",
+                step.until["p_kPa"],
+                f"a p' at which every principal stress stays > 0 (the lowest would be "
+                f"{lowest / KPA:.4g} kPa: the soil carries no tension)",
+            )
+    # the driving variable's own target
+    t0 = row[ctrl.t_name] if ctrl.t_name != "time" else 0.0
+    t_end = None
+    if ctrl.t_name in step.until:
+        t_end = step.until[ctrl.t_name]
+    targets = {k: v for k, v in step.until.items() if k != ctrl.t_name}
+    # signs of (value - target) at the start; a target is reached when the sign flips
+    start_sign = {k: np.sign(row[k] - v) for k, v in targets.items()}
+    if any(sg == 0.0 for sg in start_sign.values()):
+        return state, row, "target"
+    stop_instab = "instability" in step.stop_events
+    stop_limit = "plastic_limit" in step.stop_events
+    # plastic limit of a strain-driven step: progress towards a stress target stalls
+    limit_key = None
+    if ctrl.strain_driven:
+        for k in ("q_kPa", "eta", "p_kPa", "sigma_a_kPa", "u_kPa"):
+            if k in targets:
+                limit_key = k
+                break
+        if limit_key is None and stop_limit and step.kind != "oedometer":
+            limit_key = "q_kPa"
+    first_rate = None
+    best = None  # (progress value, state, row) at the best progress towards the limit key
+    max_inc = step.max_increments or s.max_increments
+    t = t0
+    n_inc = 0
+    instab_seen = False
+    prev_rec = None  # (tau_a, tau_b, d2W_norm, state_a) of the previous substep
+
+    def emit_progress():
+        if progress is None:
+            return
+        if t_end is not None and t_end != t0:
+            frac = min(max((t - t0) / (t_end - t0), 0.0), 1.0)
+        else:
+            frac = min(n_inc / 200.0, 1.0)
+        progress(((i_step - 1) + frac) / n_steps)
+
+    while True:
+        if n_inc >= max_inc:
+            result.add_event(Event("cap", i_step, row, f"max_increments = {max_inc}"))
+            return state, row, "cap"
+        dt = ctrl.increment
+        last = False
+        if t_end is not None:
+            remaining = (t_end - t) * ctrl.sign
+            if remaining <= dt * (1.0 + 1e-9):
+                dt = remaining
+                last = True
+            if remaining <= 0.0:
+                return state, row, "target"
+        st_prev, row_prev = state, row
+        new_state, recs, fail = integ.integrate(state, ctrl, dt)
+        # instability onset: first substep with d2W <= 0 (only where stress moves),
+        # located by linear interpolation of d2W_norm between substep midpoints
+        tau0 = abs(t - t0)
+        if ctrl.stress_changes and not instab_seen:
+            onset = None
+            for t_a, t_b, _d2w, nrm, s_a, _s_b in recs:
+                rec = (tau0 + t_a * dt, tau0 + t_b * dt, nrm, s_a)
+                if nrm <= 0.0:
+                    if prev_rec is None or prev_rec[2] <= 0.0:
+                        tau_on, base = rec[0], rec
+                    else:
+                        m0 = 0.5 * (prev_rec[0] + prev_rec[1])
+                        m1 = 0.5 * (rec[0] + rec[1])
+                        theta = prev_rec[2] / (prev_rec[2] - nrm)
+                        tau_on = m0 + theta * (m1 - m0)
+                        base = prev_rec if tau_on < rec[0] else rec
+                    onset = (tau_on, base)
+                    break
+                prev_rec = rec
+            if onset is not None:
+                tau_on, base = onset
+                st_on = base[3]
+                if tau_on > base[0]:
+                    st_on = _advance(integ, base[3], ctrl, tau_on - base[0])
+                ev_row = make_row(st_on, tau_on if ctrl.t_name == "time" else 0.0, None, None)
+                result.add_event(
+                    Event("instability", i_step, ev_row, "first non-positive second-order work")
+                )
+                instab_seen = True
+                if stop_instab:
+                    if tau_on < tau0 and result.rows and result.rows[-1]["step"] == i_step:
+                        result.rows.pop()  # the onset lies before the last recorded row
+                    result.add_row(ev_row)
+                    return st_on, ev_row, "event"
+        if fail:
+            reason = fail
+            if reason in ("limit", "feedback") or (reason == "tension" and not ctrl.strain_driven):
+                ev_row = row if not recs else make_row(new_state, 0.0, None, None)
+                if recs:
+                    result.add_row(ev_row)
+                result.add_event(
+                    Event(
+                        "plastic_limit",
+                        i_step,
+                        ev_row,
+                        f"no equilibrium beyond this state ({reason})",
+                    )
+                )
+                return new_state, ev_row, ("event" if stop_limit else "plastic_limit")
+            ev_row = make_row(new_state, 0.0, None, None)
+            result.add_event(
+                Event("numerical_failure", i_step, ev_row, f"substep failed: {reason}")
+            )
+            result.failure = {
+                "state": new_state,
+                "step": step,
+                "control": ctrl,
+                "dt": dt,
+                "reason": reason,
+            }
+            return new_state, ev_row, "failed"
+        state = new_state
+        t = t + ctrl.sign * dt
+        n_inc += 1
+        d_sig = state.sigma - st_prev.sigma
+        d_eps = state.eps - st_prev.eps
+        row = make_row(state, t - t0 if ctrl.t_name == "time" else 0.0, d_sig, d_eps)
+        # targets other than the driving variable: locate the crossing
+        hit = None
+        for k, v in targets.items():
+            if np.sign(row[k] - v) != start_sign[k]:
+                hit = k
+                break
+        if hit is not None:
+            state, row = _locate(
+                integ,
+                st_prev,
+                row_prev,
+                ctrl,
+                dt,
+                hit,
+                targets[hit],
+                start_sign[hit],
+                make_row,
+                t - ctrl.sign * dt,
+                t0,
+            )
+            result.add_row(row)
+            result.add_event(Event("target", i_step, row, f"{hit} = {targets[hit]:.6g}"))
+            return state, row, "target"
+        result.add_row(row)
+        emit_progress()
+        # plastic limit of strain-driven steps
+        if limit_key is not None:
+            toward = -start_sign.get(limit_key, -1.0)  # +1: the value must rise
+            val = row[limit_key] * toward
+            rate = (row[limit_key] - row_prev[limit_key]) * toward / dt
+            if best is None or val > best[0]:
+                best = (val, state, row)
+            if first_rate is None:
+                first_rate = rate
+            elif first_rate > 0 and rate <= s.limit_modulus_ratio * first_rate:
+                ev_row = best[2]
+                result.add_event(
+                    Event(
+                        "plastic_limit",
+                        i_step,
+                        ev_row,
+                        f"{limit_key} stopped rising: limit of the material",
+                    )
+                )
+                return state, row, ("event" if stop_limit else "plastic_limit")
+        if last:
+            result.add_event(Event("target", i_step, row, f"{ctrl.t_name} = {t_end:.6g}"))
+            return state, row, "target"
+        if abs(row["eps_a"]) > s.eps_cap or abs(row["eps_v"]) > s.eps_cap:
+            result.add_event(
+                Event("cap", i_step, row, f"|eps_a| or |eps_v| > eps_cap = {s.eps_cap}")
+            )
+            return state, row, "cap"
+        if ctrl.t_name == "fe" and row["fe"] > 0.99:
+            result.add_event(Event("cap", i_step, row, "fe > 0.99"))
+            return state, row, "cap"
+
+
+def _advance(integ: _Integrator, state: State, ctrl: StepControl, dt: float) -> State:
+    """Integrate a part of an increment (used to place events and targets)."""
+    h_saved = integ.h
+    new_state, _, fail = integ.integrate(state, ctrl, dt)
+    integ.h = h_saved
+    return state if fail else new_state
+
+
+def _locate(integ, st_prev, row_prev, ctrl, dt, key, target, sign0, make_row, t_prev, t0):
+    """Regula falsi (Illinois) on the fraction of the last increment that hits a target."""
+    a, fa = 0.0, row_prev[key] - target
+    b = 1.0
+    st_b = None
+    st_b = _advance(integ, st_prev, ctrl, dt)
+    row_b = make_row(st_b, 0.0, st_b.sigma - st_prev.sigma, st_b.eps - st_prev.eps)
+    fb = row_b[key] - target
+    best = (st_b, row_b)
+    tol = integ.s.target_rtol * max(abs(target), 1.0)
+    side = 0
+    for _ in range(60):
+        if abs(fb) <= tol:
+            break
+        c = b - fb * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
+        if not (a < c < b):
+            c = 0.5 * (a + b)
+        st_c = _advance(integ, st_prev, ctrl, dt * c)
+        row_c = make_row(
+            st_c,
+            (t_prev + ctrl.sign * dt * c - t0) if ctrl.t_name == "time" else 0.0,
+            st_c.sigma - st_prev.sigma,
+            st_c.eps - st_prev.eps,
+        )
+        fc = row_c[key] - target
+        if np.sign(fc) == np.sign(fb):
+            b, fb = c, fc
+            if side == 1:
+                fa *= 0.5
+            side = 1
+        else:
+            a, fa = c, fc
+            if side == -1:
+                fb *= 0.5
+            side = -1
+        best = (st_c, row_c)
+        if abs(fc) <= tol:
+            break
+    return best

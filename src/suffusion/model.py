@@ -1,0 +1,425 @@
+"""The contact-plane model of Chang & Hicher (2005) with particle removal (Hicher 2013).
+
+This is the readable NumPy reference of the model: one function per equation of the
+paper, each citing it as "(sN)" (equation N of the seed paper), operating on arrays of
+contact planes (one row per direction of the integration rule). The fast path in
+:mod:`suffusion.kernels` implements the same functions in Numba and is tested against
+this one.
+
+Conventions (see docs/model.md): compression positive, SI units (Pa, m, N), full 3-D
+tensors. A state is (sigma, eps, e, fe, slip) where ``slip`` is the accumulated plastic
+sliding Delta^p of each plane (the hardening variable of (s6)). The model is
+stress-driven: given the end-of-increment stress and eroded fraction, the strain
+increment follows in closed form ("total" consistency of model.md), up to a scalar fixed
+point on the end-of-increment void ratio.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import NamedTuple
+
+import numpy as np
+
+from .rules import IntegrationRule
+from .tensors import ISO_M, tensor4_to_mandel, to_mandel
+
+# ----------------------------------------------------------------------------------------
+# Constants of one material, in SI, as the kernels want them
+# ----------------------------------------------------------------------------------------
+
+
+class Constants(NamedTuple):
+    """SI constants of one material (derived from :class:`suffusion.material.Material`)."""
+
+    e_ref: float
+    p_ref: float  # Pa
+    lam: float  # slope of the CSL in e - ln p'
+    tan_mu: float
+    tan_0: float
+    m: float
+    k_n0: float  # N/m
+    k_t0: float
+    k_p0: float
+    n_exp: float
+    G_g: float  # Pa
+    l: float  # m
+    xi_ref: float
+    e_xi: float
+    kp_hertz: bool  # k_p scaled like k_n (model.md) or constant
+
+    @classmethod
+    def from_material(cls, mat) -> Constants:
+        return cls(
+            e_ref=mat.e_ref,
+            p_ref=mat.p_ref_Pa,
+            lam=mat.lambda_csl,
+            tan_mu=mat.tan_phi_mu,
+            tan_0=mat.tan_phi_0,
+            m=mat.m,
+            k_n0=mat.k_n0,
+            k_t0=mat.k_t0,
+            k_p0=mat.k_p0,
+            n_exp=mat.n_exp,
+            G_g=mat.G_g,
+            l=mat.l,
+            xi_ref=mat.xi_ref,
+            e_xi=mat.e_xi,
+            kp_hertz=(mat.kp_scaling == "hertz"),
+        )
+
+
+# ----------------------------------------------------------------------------------------
+# One function per equation
+# ----------------------------------------------------------------------------------------
+
+
+def contact_density(e, c: Constants):
+    """Contact density xi = N l^3 / V at void ratio e, (s18) tied to (xi_ref, e_xi)."""
+    return c.xi_ref * c.e_xi * (1.0 + c.e_xi) / (e * (1.0 + e))
+
+
+def contact_density_log_slope(e):
+    """-d ln(xi)/de of (s18): (1 + 2e) / (e (1 + e))."""
+    return (1.0 + 2.0 * e) / (e * (1.0 + e))
+
+
+def critical_void_ratio(p, c: Constants):
+    """Critical void ratio e_c = e_ref - lambda ln(p'/p_ref), (s9b) with the natural log."""
+    return c.e_ref - c.lam * np.log(p / c.p_ref)
+
+
+def interlocking_friction(e, p, c: Constants):
+    """tan(phi_p) = (e_c/e)^m tan(phi_mu), (s8)."""
+    return (critical_void_ratio(p, c) / e) ** c.m * c.tan_mu
+
+
+def contact_forces(sigma, xi, rule: IntegrationRule, c: Constants):
+    """Mean contact force of each plane from stress (static hypothesis), (s13).
+
+    f_alpha = (3 l^2 / xi) sigma . n_alpha; returns (f_n, f_s, f_t) in the local frame.
+    """
+    traction = rule.normals @ sigma  # sigma symmetric: (sigma n)_j = n_i sigma_ij
+    scale = 3.0 * c.l**2 / xi
+    fn = scale * np.einsum("aj,aj->a", traction, rule.normals)
+    fs = scale * np.einsum("aj,aj->a", traction, rule.s)
+    ft = scale * np.einsum("aj,aj->a", traction, rule.t)
+    return fn, fs, ft
+
+
+def shear_force(fs, ft):
+    """T = sqrt(f_s^2 + f_t^2), (s5a)."""
+    return np.hypot(fs, ft)
+
+
+def hertz_mindlin_stiffness(fn, c: Constants):
+    """Tangent contact stiffnesses k_n, k_t = k_{n0,t0} (f_n/(G_g l^2))^n, (s3)."""
+    r = (fn / (c.G_g * c.l**2)) ** c.n_exp
+    return c.k_n0 * r, c.k_t0 * r
+
+
+def elastic_normal_displacement(fn, c: Constants):
+    """delta_n^e(f_n) = integral of df_n / k_n(f_n), the exact integral of (s1)-(s3)."""
+    return (c.G_g * c.l**2) ** c.n_exp * fn ** (1.0 - c.n_exp) / (c.k_n0 * (1.0 - c.n_exp))
+
+
+def plastic_stiffness(fn, c: Constants):
+    """k_p of (s6): k_p0 (f_n/(G_g l^2))^n (model.md's scaling) or the constant k_p0."""
+    if c.kp_hertz:
+        return c.k_p0 * (fn / (c.G_g * c.l**2)) ** c.n_exp
+    return c.k_p0 * np.ones_like(fn)
+
+
+def hardening(slip, fn, tan_p, kp):
+    """kappa = k_p tan(phi_p) Dp / (|f_n| tan(phi_p) + k_p Dp), (s6)."""
+    return kp * tan_p * slip / (np.abs(fn) * tan_p + kp * slip)
+
+
+def equilibrium_sliding(T, fn, tan_p, kp):
+    """Inverse of (s6) on the yield surface T = f_n kappa (4): the sliding Dp at which
+    the plane is in equilibrium, Dp = eta f_n tan_p / (k_p (tan_p - eta)), eta = T/f_n.
+
+    Only meaningful for eta < tan_p (the caller checks the plastic limit first).
+    """
+    eta = T / fn
+    return T * tan_p / (kp * (tan_p - eta))
+
+
+def dilatancy(T, fn, tan_0):
+    """d(delta_n^p)/d(Dp) = tan(phi_0) - T/f_n, (s7) compression positive."""
+    return tan_0 - T / fn
+
+
+def strain_from_displacements(ddelta, rule: IntegrationRule, c: Constants):
+    """Strain increment from plane displacement increments (global components), (s11):
+    du_{j,i} = (3/l) sum_a w_a ddelta_{a,j} n_{a,i}; returns the symmetric part."""
+    g = (3.0 / c.l) * np.einsum("a,aj,ai->ij", rule.weights, ddelta, rule.normals)
+    return 0.5 * (g + g.T)
+
+
+# ----------------------------------------------------------------------------------------
+# State, increment response, tangent
+# ----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class State:
+    """State of one material point (SI, compression positive).
+
+    sigma : (3,3) effective stress, Pa.  eps : (3,3) accumulated small strain.
+    e : void ratio.  fe : eroded fraction (external variable).  slip : (N,) plastic
+    sliding Delta^p of each plane, m.
+    """
+
+    sigma: np.ndarray
+    eps: np.ndarray
+    e: float
+    fe: float
+    slip: np.ndarray = field(repr=False)
+
+    def with_(self, **kw) -> State:
+        return replace(self, **kw)
+
+
+class PlaneResponse(NamedTuple):
+    """Response of all planes to one stress-driven increment (internal)."""
+
+    ok: bool
+    reason: str  # "" | "tension" | "limit" | "csl" | "feedback"
+    e1: float
+    deps: np.ndarray  # (3,3) strain increment, second order (mid-increment quadrature)
+    deps_low: np.ndarray  # (3,3) first-order estimate (start-of-increment quadrature)
+    slip1: np.ndarray
+    active: np.ndarray  # planes that slid in this increment
+    utilisation: float  # max over planes of eta / tan_p at the end of the increment
+    iterations: int
+
+
+def _plane_displacements(f0, f1, d_slip, rule, c: Constants, order: int):
+    """Displacement increment of each plane (global components) for forces f0 -> f1 and
+    sliding increment d_slip. order=2: mid-increment quadrature of k_t, of the sliding
+    direction and of the dilatancy ratio; order=1: start-of-increment values."""
+    fn0, fs0, ft0 = f0
+    fn1, fs1, ft1 = f1
+    if order == 2:
+        fnq, fsq, ftq = 0.5 * (fn0 + fn1), 0.5 * (fs0 + fs1), 0.5 * (ft0 + ft1)
+    else:
+        fnq, fsq, ftq = fn0, fs0, ft0
+    Tq = shear_force(fsq, ftq)
+    # sliding direction: along the shear force (normality of (4) in the plane)
+    T1 = shear_force(fs1, ft1)
+    use_end = Tq <= 1e-12 * fnq  # no shear force yet (round-off level): use the end direction
+    Tdir = np.where(use_end, T1, Tq)
+    safe = np.where(Tdir > 0.0, Tdir, 1.0)
+    us = np.where(use_end, fs1, fsq) / safe
+    ut = np.where(use_end, ft1, ftq) / safe
+    _, kt = hertz_mindlin_stiffness(fnq, c)
+    dn = elastic_normal_displacement(fn1, c) - elastic_normal_displacement(fn0, c)
+    dn = dn + d_slip * dilatancy(Tq, fnq, c.tan_0)  # (s7)
+    ds = (fs1 - fs0) / kt + d_slip * us
+    dt = (ft1 - ft0) / kt + d_slip * ut
+    return dn[:, None] * rule.normals + ds[:, None] * rule.s + dt[:, None] * rule.t
+
+
+def stress_increment_response(
+    state: State,
+    sigma1: np.ndarray,
+    fe1: float,
+    rule: IntegrationRule,
+    c: Constants,
+    e_guess: float | None = None,
+    e_tol: float = 1e-12,
+    max_iter: int = 60,
+) -> PlaneResponse:
+    """Strain increment for the stress path sigma0 -> sigma1 (linear) and fe0 -> fe1.
+
+    Forces, tan(phi_p), xi and k_p are evaluated at the end of the increment, with the
+    end-of-increment void ratio solved as a scalar fixed point (model.md); the dilatancy
+    ratio, k_t and the sliding direction at mid-increment.
+    """
+    e0, fe0 = state.e, state.fe
+    xi0 = contact_density(e0, c)
+    f0 = contact_forces(state.sigma, xi0, rule, c)
+    p1 = float(np.trace(sigma1)) / 3.0
+    if p1 <= 0.0:
+        return _fail("tension", state)
+    ec1 = critical_void_ratio(p1, c)
+    if ec1 <= 0.0:
+        return _fail("csl", state)
+    erosion_factor = (1.0 - fe0) / (1.0 - fe1)
+
+    def phi(e1):
+        xi1 = contact_density(e1, c)
+        f1 = contact_forces(sigma1, xi1, rule, c)
+        fn1 = f1[0]
+        if np.any(fn1 <= 0.0):
+            return None, "tension"
+        tan_p = interlocking_friction(e1, p1, c)
+        T1 = shear_force(f1[1], f1[2])
+        util = T1 / (fn1 * tan_p)
+        if np.max(util) >= 1.0:
+            return None, "limit"
+        kp = plastic_stiffness(fn1, c)
+        slip1 = np.maximum(state.slip, equilibrium_sliding(T1, fn1, tan_p, kp))
+        d_slip = slip1 - state.slip
+        dd = _plane_displacements(f0, f1, d_slip, rule, c, order=2)
+        deps = strain_from_displacements(dd, rule, c)
+        e_new = (1.0 + e0) * (1.0 - np.trace(deps)) * erosion_factor - 1.0
+        return (e_new, deps, f1, slip1, d_slip, float(np.max(util))), ""
+
+    # secant iteration on r(e) = phi(e) - e, safeguarded by halving towards a good point
+    e_a = e_guess if e_guess is not None else (1.0 + e0) * erosion_factor - 1.0
+    out_a, why = phi(e_a)
+    if out_a is None:
+        return _fail(why, state)
+    r_a = out_a[0] - e_a
+    e_b = out_a[0]
+    it = 1
+    out_b = out_a
+    while abs(r_a) > e_tol * (1.0 + abs(e_a)) and it < max_iter:
+        if e_b <= 0.0:
+            return _fail("feedback", state)
+        out_b, why = phi(e_b)
+        it += 1
+        if out_b is None:
+            e_b = 0.5 * (e_a + e_b)
+            continue
+        r_b = out_b[0] - e_b
+        if abs(r_b) <= e_tol * (1.0 + abs(e_b)):
+            e_a, r_a, out_a = e_b, r_b, out_b
+            break
+        denom = r_b - r_a
+        e_next = e_b - r_b * (e_b - e_a) / denom if denom != 0.0 else out_b[0]
+        e_a, r_a, out_a = e_b, r_b, out_b
+        e_b = e_next
+    if abs(r_a) > e_tol * (1.0 + abs(e_a)):
+        return _fail("feedback", state)
+    e1, deps, f1, slip1, d_slip, util = out_a
+    dd_low = _plane_displacements(f0, f1, d_slip, rule, c, order=1)
+    deps_low = strain_from_displacements(dd_low, rule, c)
+    return PlaneResponse(True, "", e1, deps, deps_low, slip1, d_slip > 0.0, util, it)
+
+
+def _fail(reason: str, state: State) -> PlaneResponse:
+    z = np.zeros((3, 3))
+    return PlaneResponse(
+        False, reason, state.e, z, z, state.slip, np.zeros(state.slip.shape, bool), 1.0, 0
+    )
+
+
+class Tangent(NamedTuple):
+    """Tangent compliance of the material point in Mandel form.
+
+    d eps_M = C d sigma_M + c_fe d fe. ``feedback`` is 1 + (1+e) tr(a_e), the factor
+    of the void-ratio feedback; it vanishes where the soil loses equilibrium at constant
+    stress (runaway sliding driven by its own dilation).
+    """
+
+    C: np.ndarray  # (6,6)
+    c_fe: np.ndarray  # (6,)
+    feedback: float
+
+
+def plane_utilisation(state: State, rule: IntegrationRule, c: Constants) -> np.ndarray:
+    """eta_alpha / tan(phi_p) for each plane: 1 is the plastic limit of that plane."""
+    p = float(np.trace(state.sigma)) / 3.0
+    fn, fs, ft = contact_forces(state.sigma, contact_density(state.e, c), rule, c)
+    return shear_force(fs, ft) / (fn * interlocking_friction(state.e, p, c))
+
+
+def at_yield(state: State, rule: IntegrationRule, c: Constants, rtol: float = 1e-9):
+    """Planes that are on their hardening curve (loading would make them slide)."""
+    p = float(np.trace(state.sigma)) / 3.0
+    fn, fs, ft = contact_forces(state.sigma, contact_density(state.e, c), rule, c)
+    T = shear_force(fs, ft)
+    tan_p = interlocking_friction(state.e, p, c)
+    kp = plastic_stiffness(fn, c)
+    eq = equilibrium_sliding(T, fn, tan_p, kp)
+    # a shear force at round-off level (isotropic stress) is no shear force
+    return (T > 1e-12 * fn) & (state.slip > 0.0) & (eq >= state.slip * (1.0 - rtol))
+
+
+def tangent(state: State, rule: IntegrationRule, c: Constants, active=None) -> Tangent:
+    """Tangent compliance (s15)-(s16) with the void-ratio and pressure couplings.
+
+    C_ijmp = (9 l / xi) sum_a w_a (k^ep_a)^-1_jp n_i n_m (symmetrised), where
+    (k^ep)^-1 = K_e^-1 + b (x) g on sliding planes (b: flow direction with dilatancy (s7),
+    g: gradient of the equilibrium sliding, the inverse of (s6)). tan(phi_p) depends on
+    p' (through e_c, (s9b)) and on e (s8); xi depends on e (s18); e depends on eps_v and
+    fe. These couplings are eliminated exactly (a rank-one update).
+    ``active``: planes taken as sliding (default: those at yield).
+    """
+    e, fe = state.e, state.fe
+    sigma = state.sigma
+    p = float(np.trace(sigma)) / 3.0
+    xi = contact_density(e, c)
+    fn, fs, ft = contact_forces(sigma, xi, rule, c)
+    T = shear_force(fs, ft)
+    tan_p = interlocking_friction(e, p, c)
+    ec = critical_void_ratio(p, c)
+    kn, kt = hertz_mindlin_stiffness(fn, c)
+    kp = plastic_stiffness(fn, c)
+    if active is None:
+        active = at_yield(state, rule, c)
+    act = np.asarray(active, bool) & (T > 1e-12 * fn)
+    safeT = np.where(T > 0.0, T, 1.0)
+    eta = T / fn
+    D = tan_p - eta
+    D = np.where(act, D, 1.0)
+    slip_eq = np.where(act, T * tan_p / (kp * D), 0.0)
+    n_kp = c.n_exp if c.kp_hertz else 0.0
+    dS_dT = tan_p**2 / (kp * D**2)
+    dS_dfn = -n_kp * slip_eq / fn - eta**2 * tan_p / (kp * D**2)
+    dS_dtan = -T * eta / (kp * D**2)
+    N = rule.normals.shape[0]
+    # local frame matrices R_a = [n s t] (columns)
+    R = np.stack([rule.normals, rule.s, rule.t], axis=2)  # (N, 3, 3)
+    b = np.stack([dilatancy(T, fn, c.tan_0), fs / safeT, ft / safeT], axis=1)
+    g = np.stack([dS_dfn, dS_dT * fs / safeT, dS_dT * ft / safeT], axis=1)
+    Dl = np.zeros((N, 3, 3))
+    Dl[:, 0, 0] = 1.0 / kn
+    Dl[:, 1, 1] = 1.0 / kt
+    Dl[:, 2, 2] = 1.0 / kt
+    Dl += np.where(act[:, None, None], np.einsum("ai,aj->aij", b, g), 0.0)
+    Dg = np.einsum("aij,ajk,alk->ail", R, Dl, R)  # R Dl R^T
+    Rb = np.einsum("aij,aj->ai", R, b) * act[:, None]
+    h = np.where(act, dS_dtan, 0.0)
+    w = rule.weights
+    nrm = rule.normals
+    scale = 3.0 * c.l**2 / xi
+    # stress part: df = scale sigma.n -> A_ijpq = (3/l) scale sum w n_i Dg_jp n_q
+    A = (3.0 / c.l) * scale * np.einsum("a,ai,ajp,aq->ijpq", w, nrm, Dg, nrm)
+    # pressure dependence of tan_p through e_c: d tan_p = tan_p m (-lam/(p e_c)) dp
+    kp_press = tan_p * c.m * (-c.lam / (p * ec)) / 3.0
+    A += (3.0 / c.l) * np.einsum(
+        "a,ai,aj,pq->ijpq", w, nrm, Rb * (h * kp_press)[:, None], np.eye(3)
+    )
+    A = 0.5 * (A + A.transpose(1, 0, 2, 3))
+    A = 0.5 * (A + A.transpose(0, 1, 3, 2))
+    # void-ratio part: df = f beta de (xi), d tan_p = -tan_p m de / e
+    fglob = fn[:, None] * nrm + fs[:, None] * rule.s + ft[:, None] * rule.t
+    beta = contact_density_log_slope(e)
+    dd_de = beta * np.einsum("ajp,ap->aj", Dg, fglob) + Rb * (h * (-tan_p * c.m / e))[:, None]
+    a_e = (3.0 / c.l) * np.einsum("a,aj,ai->ij", w, dd_de, nrm)
+    a_e = 0.5 * (a_e + a_e.T)
+    AM = tensor4_to_mandel(A)
+    aeM = to_mandel(a_e)
+    tr_A = ISO_M @ AM
+    tr_ae = float(np.trace(a_e))
+    feedback = 1.0 + (1.0 + e) * tr_ae
+    Cm = AM - ((1.0 + e) / feedback) * np.outer(aeM, tr_A)
+    c_fe = aeM * (1.0 + e) / ((1.0 - fe) * feedback)
+    return Tangent(Cm, c_fe, feedback)
+
+
+def initial_state(
+    sigma: np.ndarray, e0: float, fe0: float, rule: IntegrationRule, c: Constants
+) -> State:
+    """State at the start of a programme: the given stress with each plane on its
+    hardening curve (Delta^p = its equilibrium sliding; zero under isotropic stress)."""
+    p = float(np.trace(sigma)) / 3.0
+    fn, fs, ft = contact_forces(sigma, contact_density(e0, c), rule, c)
+    T = shear_force(fs, ft)
+    tan_p = interlocking_friction(e0, p, c)
+    slip = equilibrium_sliding(T, fn, tan_p, plastic_stiffness(fn, c))
+    return State(np.array(sigma, float), np.zeros((3, 3)), float(e0), float(fe0), slip)

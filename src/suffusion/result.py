@@ -1,0 +1,256 @@
+"""Result of a programme: a table of named columns, events, diagnostics, settings.
+
+Columns (compression positive, effective stresses, kPa):
+
+========== =====================================================================
+step       step number (0 for the initial state), ``kind`` its kind
+eps_a/r/v/d axial, radial (mean of axes 1, 2), volumetric, deviatoric strain
+sigma_a_kPa, sigma_r_kPa, p_kPa, q_kPa, eta   stresses and stress ratio q/p'
+e, fe      void ratio and eroded fraction
+u_kPa      rise of pore pressure the path implies, since the step began: undrained
+           triaxial at constant total radial stress dq/3 - dp'; constant q: the fall
+           of p'; 0 for other steps
+d2W_kPa    second-order work d sigma : d eps over the output increment
+d2W_norm   d2W / (|d sigma| |d eps|)
+time       progress of a mixed step (0 to 1); 0 otherwise
+utilisation max over planes of (T/f_n) / tan(phi_p): 1 is the plastic limit
+========== =====================================================================
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .tensors import to_mandel, triaxial_quantities
+
+COLUMNS = (
+    "step",
+    "kind",
+    "eps_a",
+    "eps_r",
+    "eps_v",
+    "eps_d",
+    "sigma_a_kPa",
+    "sigma_r_kPa",
+    "p_kPa",
+    "q_kPa",
+    "eta",
+    "e",
+    "fe",
+    "u_kPa",
+    "d2W_kPa",
+    "d2W_norm",
+    "time",
+    "utilisation",
+)
+UNITS = {
+    "step": "",
+    "kind": "",
+    "eps_a": "-",
+    "eps_r": "-",
+    "eps_v": "-",
+    "eps_d": "-",
+    "sigma_a_kPa": "kPa",
+    "sigma_r_kPa": "kPa",
+    "p_kPa": "kPa",
+    "q_kPa": "kPa",
+    "eta": "-",
+    "e": "-",
+    "fe": "-",
+    "u_kPa": "kPa",
+    "d2W_kPa": "kPa",
+    "d2W_norm": "-",
+    "time": "-",
+    "utilisation": "-",
+}
+
+
+def row_from_state(
+    state, step: int, kind: str, u_kPa: float, d_sig, d_eps, time: float, mp=None
+) -> dict[str, Any]:
+    """One row of the table from a state (and the increment that led to it)."""
+    tq = triaxial_quantities(state.sigma, state.eps)
+    if d_sig is not None:
+        ds, de = to_mandel(d_sig), to_mandel(d_eps)
+        d2w = float(ds @ de) / 1e3
+        nrm = float(np.linalg.norm(ds) * np.linalg.norm(de)) / 1e3
+        d2w_n = d2w / nrm if nrm > 0 else 0.0
+    else:
+        d2w, d2w_n = 0.0, 0.0
+    return {
+        "step": step,
+        "kind": kind,
+        "eps_a": tq["eps_a"],
+        "eps_r": tq["eps_r"],
+        "eps_v": tq["eps_v"],
+        "eps_d": tq["eps_d"],
+        "sigma_a_kPa": tq["sigma_a"] / 1e3,
+        "sigma_r_kPa": tq["sigma_r"] / 1e3,
+        "p_kPa": tq["p"] / 1e3,
+        "q_kPa": tq["q"] / 1e3,
+        "eta": tq["eta"],
+        "e": float(state.e),
+        "fe": float(state.fe),
+        "u_kPa": float(u_kPa),
+        "d2W_kPa": d2w,
+        "d2W_norm": d2w_n,
+        "time": float(time),
+        "utilisation": mp.utilisation(state) if mp is not None else float("nan"),
+    }
+
+
+@dataclass
+class Event:
+    """Something that happened: ``kind`` is "target", "instability", "plastic_limit",
+    "cap" or "numerical_failure"; ``state`` the row at which it happened."""
+
+    kind: str
+    step: int
+    state: dict[str, Any]
+    message: str = ""
+
+    def to_dict(self) -> dict:
+        return {
+            "kind": self.kind,
+            "step": self.step,
+            "message": self.message,
+            "state": _clean(self.state),
+        }
+
+
+def _clean(d: dict) -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, float) and not math.isfinite(v):
+            out[k] = None
+        elif isinstance(v, np.floating | np.integer):
+            out[k] = v.item()
+        else:
+            out[k] = v
+    return out
+
+
+def _fmt(v) -> str:
+    if isinstance(v, str):
+        return v
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    if not math.isfinite(v):
+        raise ValueError("non-finite value in a result")
+    return format(float(v), ".12g")
+
+
+def atomic_write_text(path: Path | str, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename, so that an
+    interrupted run never leaves a half-written file that looks whole."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+class Result:
+    """Table, events, per-step diagnostics, status and the settings used."""
+
+    def __init__(self, programme=None):
+        self.programme = programme
+        self.rows: list[dict[str, Any]] = []
+        self.events: list[Event] = []
+        self.diagnostics: list[dict[str, Any]] = []
+        self.status = "running"
+        self.failure: dict | None = None
+
+    # -- building ----------------------------------------------------------------------
+    def add_row(self, row: dict) -> None:
+        for k in COLUMNS:
+            v = row[k]
+            if isinstance(v, float) and not math.isfinite(v):
+                raise FloatingPointError(f"column {k} is {v} at step {row['step']}")
+        self.rows.append(row)
+
+    def add_event(self, ev: Event) -> None:
+        self.events.append(ev)
+
+    def finalise(self, mp=None) -> None:
+        self._cols = {k: np.array([r[k] for r in self.rows]) for k in COLUMNS}
+
+    # -- access ------------------------------------------------------------------------
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return COLUMNS
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if not hasattr(self, "_cols") or len(self._cols["step"]) != len(self.rows):
+            self.finalise()
+        if name not in self._cols:
+            raise KeyError(f"no column {name!r}; columns: {', '.join(COLUMNS)}")
+        return self._cols[name]
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def step_rows(self, step: int) -> dict[str, np.ndarray]:
+        """Columns restricted to one step (with the last row of the previous step first)."""
+        idx = [i for i, r in enumerate(self.rows) if r["step"] == step]
+        if idx and idx[0] > 0:
+            idx = [idx[0] - 1] + idx
+        return {k: self[k][idx] for k in COLUMNS}
+
+    def events_of(self, kind: str, step: int | None = None) -> list[Event]:
+        return [e for e in self.events if e.kind == kind and (step is None or e.step == step)]
+
+    @property
+    def settings(self) -> dict:
+        return self.programme.settings.to_dict() if self.programme is not None else {}
+
+    # -- output ------------------------------------------------------------------------
+    def to_csv_text(self) -> str:
+        lines = [",".join(COLUMNS)]
+        for r in self.rows:
+            lines.append(",".join(_fmt(r[k]) for k in COLUMNS))
+        return "\n".join(lines) + "\n"
+
+    def to_csv(self, path: Path | str) -> None:
+        atomic_write_text(path, self.to_csv_text())
+
+    def events_dict(self) -> dict:
+        d: dict[str, Any] = {
+            "status": self.status,
+            "events": [e.to_dict() for e in self.events],
+            "diagnostics": [_clean(x) for x in self.diagnostics],
+        }
+        if self.programme is not None:
+            d["programme"] = self.programme.to_dict()
+        return d
+
+    def to_json(self, path: Path | str) -> None:
+        atomic_write_text(path, json.dumps(self.events_dict(), indent=1, sort_keys=False) + "\n")
+
+    def to_pandas(self):
+        try:
+            import pandas as pd
+        except ImportError as exc:  # pragma: no cover - optional dependency
+            raise ImportError("to_pandas needs pandas: pip install pandas") from exc
+        return pd.DataFrame({k: self[k] for k in COLUMNS})
+
+    def plot(self, out_dir: Path | str | None = None, show: bool = False):
+        """The standard lab charts; PNGs in ``out_dir`` if given. Returns the figures."""
+        from .plotting import plot_result
+
+        return plot_result(self, out_dir=out_dir, show=show)
