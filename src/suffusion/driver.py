@@ -253,7 +253,12 @@ def run_programme(
     integ = _Integrator(mp, s)
     n_steps = len(programme.steps)
     for i_step, step in enumerate(programme.steps, start=1):
-        status = _run_step(step, i_step, state, row, mp, integ, result, u0, progress, n_steps)
+        try:
+            status = _run_step(step, i_step, state, row, mp, integ, result, u0, progress, n_steps)
+        except ProgrammeError as exc:
+            result.finalise(mp)
+            exc.partial_result = result  # the rows and events of the steps before this one
+            raise
         state, row, outcome = status
         result.diagnostics.append(dict(integ.stats, step=i_step, kind=step.kind, outcome=outcome))
         integ.stats = {

@@ -112,6 +112,11 @@ def shear_force(fs, ft):
     return np.hypot(fs, ft)
 
 
+def _significant_shear(T, fn):
+    """T with round-off (|T| <= 1e-12 f_n, e.g. under isotropic stress) set to zero."""
+    return np.where(T > 1e-12 * fn, T, 0.0)
+
+
 def hertz_mindlin_stiffness(fn, c: Constants):
     """Tangent contact stiffnesses k_n, k_t = k_{n0,t0} (f_n/(G_g l^2))^n, (s3)."""
     r = (fn / (c.G_g * c.l**2)) ** c.n_exp
@@ -255,7 +260,7 @@ def stress_increment_response(
         if np.any(fn1 <= 0.0):
             return None, "tension"
         tan_p = interlocking_friction(e1, p1, c)
-        T1 = shear_force(f1[1], f1[2])
+        T1 = _significant_shear(shear_force(f1[1], f1[2]), fn1)
         util = T1 / (fn1 * tan_p)
         if np.max(util) >= 1.0:
             return None, "limit"
@@ -339,7 +344,13 @@ def at_yield(state: State, rule: IntegrationRule, c: Constants, rtol: float = 1e
     return (T > 1e-12 * fn) & (state.slip > 0.0) & (eq >= state.slip * (1.0 - rtol))
 
 
-def tangent(state: State, rule: IntegrationRule, c: Constants, active=None) -> Tangent:
+def tangent(
+    state: State,
+    rule: IntegrationRule,
+    c: Constants,
+    active=None,
+    void_ratio_coupling: bool = True,
+) -> Tangent:
     """Tangent compliance (s15)-(s16) with the void-ratio and pressure couplings.
 
     C_ijmp = (9 l / xi) sum_a w_a (k^ep_a)^-1_jp n_i n_m (symmetrised), where
@@ -348,6 +359,8 @@ def tangent(state: State, rule: IntegrationRule, c: Constants, active=None) -> T
     p' (through e_c, (s9b)) and on e (s8); xi depends on e (s18); e depends on eps_v and
     fe. These couplings are eliminated exactly (a rank-one update).
     ``active``: planes taken as sliding (default: those at yield).
+    ``void_ratio_coupling=False`` gives the tangent at fixed e (and so fixed xi and
+    tan(phi_p)), the one the closed forms of model.md describe.
     """
     e, fe = state.e, state.fe
     sigma = state.sigma
@@ -405,6 +418,9 @@ def tangent(state: State, rule: IntegrationRule, c: Constants, active=None) -> T
     AM = tensor4_to_mandel(A)
     aeM = to_mandel(a_e)
     tr_A = ISO_M @ AM
+    if not void_ratio_coupling:
+        aeM = np.zeros(6)
+        a_e = np.zeros((3, 3))
     tr_ae = float(np.trace(a_e))
     feedback = 1.0 + (1.0 + e) * tr_ae
     Cm = AM - ((1.0 + e) / feedback) * np.outer(aeM, tr_A)
@@ -419,7 +435,7 @@ def initial_state(
     hardening curve (Delta^p = its equilibrium sliding; zero under isotropic stress)."""
     p = float(np.trace(sigma)) / 3.0
     fn, fs, ft = contact_forces(sigma, contact_density(e0, c), rule, c)
-    T = shear_force(fs, ft)
+    T = _significant_shear(shear_force(fs, ft), fn)
     tan_p = interlocking_friction(e0, p, c)
     slip = equilibrium_sliding(T, fn, tan_p, plastic_stiffness(fn, c))
     return State(np.array(sigma, float), np.zeros((3, 3)), float(e0), float(fe0), slip)
