@@ -255,3 +255,70 @@ def test_results_are_deterministic():
         ]
     )
     assert sf.run(prog).to_csv_text() == sf.run(prog).to_csv_text()
+
+
+def test_mixed_control_reproduces_drained_triaxial():
+    """General mixed control with the drained-triaxial constraints gives the same path."""
+    tri = sf.run(programme([{"kind": "drained_triaxial", "until": {"eps_a": 0.05}}]))
+    rows = [
+        {"dsigma_11_kPa": 1.0, "value": 0.0},
+        {"dsigma_22_kPa": 1.0, "value": 0.0},
+        {"deps_33": 1.0, "value": 0.05},
+        {"dsigma_23_kPa": 1.0, "value": 0.0},
+        {"dsigma_13_kPa": 1.0, "value": 0.0},
+        {"dsigma_12_kPa": 1.0, "value": 0.0},
+    ]
+    mix = sf.run(
+        programme(
+            [{"kind": "mixed", "constraints": rows, "until": {"time": 1.0}, "increment": 0.04}]
+        )
+    )
+    assert mix.status == "completed"
+    np.testing.assert_allclose(mix["eps_a"], tri["eps_a"], atol=1e-12)
+    np.testing.assert_allclose(mix["q_kPa"], tri["q_kPa"], rtol=1e-4)
+    np.testing.assert_allclose(mix["eps_v"], tri["eps_v"], atol=1e-6)
+
+
+def test_mixed_control_singular_constraints_rejected():
+    rows = [{"dsigma_11_kPa": 1.0, "value": 0.0}] * 2 + [
+        {"deps_33": 1.0, "value": 0.05},
+        {"dsigma_23_kPa": 1.0, "value": 0.0},
+        {"dsigma_13_kPa": 1.0, "value": 0.0},
+        {"dsigma_12_kPa": 1.0, "value": 0.0},
+    ]
+    with pytest.raises(sf.ProgrammeError, match="singular"):
+        sf.run(programme([{"kind": "mixed", "constraints": rows, "until": {"time": 1.0}}]))
+
+
+def test_oedometer_keeps_lateral_strain_zero():
+    r = sf.run(programme([{"kind": "oedometer", "until": {"sigma_a_kPa": 800}}], e0=0.4))
+    assert r.status == "completed"
+    np.testing.assert_allclose(r["eps_r"], 0.0, atol=1e-12)
+    np.testing.assert_allclose(r["eps_v"], r["eps_a"], atol=1e-12)
+    assert r["sigma_a_kPa"][-1] == pytest.approx(800, rel=1e-6)
+    k0 = r["sigma_r_kPa"][-1] / r["sigma_a_kPa"][-1]
+    assert 0.3 < k0 < 0.8  # lateral stress ratio of a sand
+
+
+def test_drained_extension():
+    r = sf.run(programme([{"kind": "drained_triaxial", "until": {"q_kPa": -150}}]))
+    assert r.status == "completed"
+    assert r["q_kPa"][-1] == pytest.approx(-150, rel=1e-6)
+    assert r["eps_a"][-1] < 0
+    np.testing.assert_allclose(r["sigma_r_kPa"], 300, rtol=1e-9)
+
+
+def test_numerical_failure_is_a_result_with_a_reproducer():
+    from suffusion.replay import replay, reproducer_dict
+
+    prog = programme(
+        [{"kind": "drained_triaxial", "until": {"eps_a": 0.05}}],
+        settings={"newton_max_iter": 1, "h_min": 1e-3},
+    )
+    r = sf.run(prog)
+    assert r.status == "failed"
+    assert r.events[-1].kind == "numerical_failure"
+    d = reproducer_dict(r)
+    assert replay(d)[0] == "newton"
+    d["settings"]["newton_max_iter"] = 30  # the reproducer is a real increment
+    assert replay(d)[0] == ""

@@ -61,8 +61,6 @@ def _direction_from_targets(step: Step, row: dict, keys: tuple[str, ...], words,
             if d == 0.0:
                 continue
             s = 1.0 if d > 0 else -1.0
-            if k in ("p_kPa",) and step.kind == "constant_q":
-                s = s  # p rises with t
             if sign is not None and s != sign:
                 raise ProgrammeError(
                     f"steps.until.{k}",
@@ -88,8 +86,6 @@ def step_control(step: Step, row: dict, settings: Settings) -> StepControl:
             sign = _direction_from_targets(step, row, ("p_kPa",), ("loading", "unloading"), 1.0)
         else:
             sign = _direction_from_targets(step, row, ("p_kPa",), ("increase", "decrease"), -1.0)
-            if step.direction is not None:
-                sign = -1.0 if step.direction == "decrease" else 1.0
         return StepControl(P, Q, r * sign, 0.0, "p_kPa", sign, inc or settings.d_p_kPa, False, True)
     if kind == "erosion":
         return StepControl(np.eye(6), Q, r, 1.0, "fe", 1.0, inc or settings.d_fe, False, False)
@@ -187,7 +183,7 @@ class _Integrator:
             if n_sub >= s.max_substeps:
                 return state, records, "substeps"
             inc = Increment(ctrl.P, ctrl.Q, ctrl.r * dt * h, ctrl.dfe_dt * dt * h)
-            out = self.mp.integrate(
+            out = self.mp.integrate_safe(
                 state,
                 inc,
                 s.stol,
@@ -418,6 +414,7 @@ def _run_step(step, i_step, state, row, mp, integ, result, u0, progress, n_steps
                 Event("numerical_failure", i_step, ev_row, f"substep failed: {reason}")
             )
             result.failure = {
+                "step_index": i_step,
                 "state": new_state,
                 "step": step,
                 "control": ctrl,

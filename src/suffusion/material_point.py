@@ -178,6 +178,25 @@ class MaterialPoint:
             new_state, None, status, "", err, factor, it, resid, ds, deps, resp.utilisation
         )
 
+    def integrate_safe(self, state: ref.State, inc: Increment, *args) -> Outcome:
+        """:meth:`integrate`, with any floating-point trouble (overflow, a singular
+        matrix, a non-finite number) turned into a failed outcome, never an exception."""
+        try:
+            with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
+                out = self.integrate(state, inc, *args)
+        except (FloatingPointError, ZeroDivisionError, OverflowError, np.linalg.LinAlgError):
+            return self._failed(state, "nonfinite")
+        if out.status != "failed":
+            st = out.state
+            if not (
+                np.all(np.isfinite(st.sigma))
+                and np.all(np.isfinite(st.eps))
+                and np.isfinite(st.e)
+                and np.all(np.isfinite(st.slip))
+            ):
+                return self._failed(state, "nonfinite")
+        return out
+
     def _failed(self, state, reason) -> Outcome:
         z = np.zeros(6)
         return Outcome(state, None, "failed", reason, np.inf, 0.25, 0, np.inf, z, z, 1.0)
