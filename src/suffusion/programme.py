@@ -280,7 +280,7 @@ class Settings:
 
     rule: str = "bazant-oh-37"
     stol: float = 1e-4
-    eps_abs: float = 1e-6
+    eps_abs: float = 1e-5
     newton_tol: float = 1e-10
     newton_max_iter: int = 30
     e_tol: float = 1e-13
