@@ -146,8 +146,9 @@ def test_erosion_strain_grows_with_fe_and_with_stress_ratio():
 
 
 def test_substepping_converges_with_tolerance():
-    """The error against a tight reference falls as stol tightens; tightening the default
-    10x changes the result by less than 5e-4 (relative, on eps_v and q)."""
+    """The error against a tight reference falls as stol tightens (measured: about as
+    stol^0.8 on eps_v); tightening the default 10x changes eps_v by less than 1e-3 of its
+    range and q by less than 5e-5 of its peak (measured 4e-4 and 6e-6 against stol 1e-8)."""
 
     def run(stol):
         prog = programme(
@@ -163,8 +164,9 @@ def test_substepping_converges_with_tolerance():
     assert errs[0] > errs[1] > errs[2]
     assert errs[0] / errs[2] > 5  # at least ~ stol^0.35 over two decades
     default, tight = run(1e-4), run(1e-5)
-    assert np.max(np.abs(default["eps_v"] - tight["eps_v"])) < 5e-4 * np.max(np.abs(tight["eps_v"]))
-    assert np.max(np.abs(default["q_kPa"] - tight["q_kPa"])) < 5e-4 * tight["q_kPa"].max()
+    ev_range = np.max(np.abs(tight["eps_v"]))
+    assert np.max(np.abs(default["eps_v"] - tight["eps_v"])) < 1e-3 * ev_range
+    assert np.max(np.abs(default["q_kPa"] - tight["q_kPa"])) < 5e-5 * tight["q_kPa"].max()
 
 
 def test_targets_are_hit():

@@ -21,6 +21,7 @@ from .errors import (
     SettingsError,
     SuffusionError,
 )
+from .io import load_programme
 from .material import PRESETS, Material, get_preset
 from .material_point import Increment, MaterialPoint, Outcome
 from .programme import Initial, Programme, Settings, Step
@@ -50,5 +51,6 @@ __all__ = [
     "available_rules",
     "get_preset",
     "get_rule",
+    "load_programme",
     "run",
 ]

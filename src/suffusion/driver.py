@@ -22,7 +22,7 @@ from .material_point import Increment, MaterialPoint
 from .model import State
 from .programme import Programme, Settings, Step
 from .result import Event, Result, row_from_state
-from .tensors import SQRT2, triaxial_quantities
+from .tensors import SQRT2, to_mandel, triaxial_quantities
 
 KPA = 1.0e3
 
@@ -176,13 +176,21 @@ class _Integrator:
         s = self.s
         t_done = 0.0
         h = min(self.h, 1.0)
+        goal0 = ctrl.P @ to_mandel(state.sigma) + ctrl.Q @ to_mandel(state.eps)
         records = []
         n_sub = 0
         while t_done < 1.0 - 1e-14:
             h = min(h, 1.0 - t_done)
             if n_sub >= s.max_substeps:
                 return state, records, "substeps"
-            inc = Increment(ctrl.P, ctrl.Q, ctrl.r * dt * h, ctrl.dfe_dt * dt * h)
+            # the constraint values aimed at, in totals: any residual a substep leaves
+            # (Newton within its tolerance) is made up by the next one, so it never drifts
+            rhs = (
+                goal0
+                + ctrl.r * dt * (t_done + h)
+                - (ctrl.P @ to_mandel(state.sigma) + ctrl.Q @ to_mandel(state.eps))
+            )
+            inc = Increment(ctrl.P, ctrl.Q, rhs, ctrl.dfe_dt * dt * h)
             out = self.mp.integrate_safe(
                 state,
                 inc,
@@ -192,6 +200,7 @@ class _Integrator:
                 s.newton_max_iter,
                 s.e_tol,
                 s.e_max_iter,
+                s.newton_accept,
             )
             n_sub += 1
             if out.status == "failed" or (out.status == "unreliable" and h > s.h_min):

@@ -17,7 +17,7 @@ import numpy as np
 from . import model as ref
 from .material import Material
 from .rules import IntegrationRule, get_rule
-from .tensors import from_mandel, to_mandel
+from .tensors import ISO_M, from_mandel, to_mandel
 
 
 class Increment(NamedTuple):
@@ -65,6 +65,15 @@ class Outcome(NamedTuple):
     utilisation: float
 
 
+def constraint_residual(inc: Increment, R, ds, deps, p0: float) -> float:
+    """Largest residual of the constraint rows, each relative to the size of its terms:
+    |R_i| / (|P_i| (|d sigma| + 1e-9 p0) + |Q_i| (|d eps| + 1e-15) + |r_i|)."""
+    s_sig = float(np.linalg.norm(ds)) + 1e-9 * p0
+    s_eps = float(np.linalg.norm(deps)) + 1e-15
+    scale = np.abs(inc.P).sum(axis=1) * s_sig + np.abs(inc.Q).sum(axis=1) * s_eps + np.abs(inc.r)
+    return float(np.max(np.abs(R) / scale))
+
+
 class MaterialPoint:
     """A material (parameter set) on an integration rule, with a backend.
 
@@ -86,11 +95,15 @@ class MaterialPoint:
             from . import kernels
 
             self._response = kernels.make_response(self.rule, self.constants)
+            self._response_at = kernels.make_response_at(self.rule, self.constants)
             self._tangent = kernels.make_tangent(self.rule, self.constants)
         else:
             rule_, c = self.rule, self.constants
             self._response = lambda s, sig, fe, eg, tol, it: ref.stress_increment_response(
                 s, sig, fe, rule_, c, eg, tol, it
+            )
+            self._response_at = lambda s, sig, e1, fe: ref.response_at_void_ratio(
+                s, sig, e1, fe, rule_, c
             )
             self._tangent = lambda s, act: ref.tangent(s, rule_, c, act)
 
@@ -115,68 +128,115 @@ class MaterialPoint:
         newton_max_iter: int = 30,
         e_tol: float = 1e-13,
         e_max_iter: int = 60,
+        newton_accept: float = 1e-6,
     ) -> Outcome:
         """Solve one increment to consistency (no substepping: the caller controls size)."""
         fe1 = state.fe + inc.dfe
         sig0 = to_mandel(state.sigma)
         p0 = max(float(np.trace(state.sigma)) / 3.0, 1.0)
         tan0 = self._tangent(state, None)
-        if not np.all(np.isfinite(tan0.C)):
+        if not np.all(np.isfinite(tan0.A)):
             return self._failed(state, "singular")
-        J = inc.P + inc.Q @ tan0.C
-        rhs = inc.r - inc.Q @ (tan0.c_fe * inc.dfe)
-        try:
-            ds = np.linalg.solve(J, rhs)
-        except np.linalg.LinAlgError:
-            return self._failed(state, "singular")
-        deps_pred = tan0.C @ ds + tan0.c_fe * inc.dfe
-        e_guess = (
-            state.e
-            - (1.0 + state.e) * (deps_pred[0] + deps_pred[1] + deps_pred[2])
-            + ((1.0 + state.e) * inc.dfe / (1.0 - fe1))
-        )
         it = 0
         resid = 0.0
-        iters = 0
-        while True:
+        if inc.stress_driven:
+            ds = np.linalg.solve(inc.P, inc.r)
+            deps_pred = tan0.C @ ds + tan0.c_fe * inc.dfe
+            e_guess = (1.0 + state.e) * (1.0 - float(ISO_M @ deps_pred)) * (1.0 - state.fe) / (
+                1.0 - fe1
+            ) - 1.0
             sig1 = from_mandel(sig0 + ds)
             resp = self._response(state, sig1, fe1, e_guess, e_tol, e_max_iter)
-            iters += resp.iterations
             if not resp.ok:
                 return self._failed(state, resp.reason)
             deps = to_mandel(resp.deps)
-            if inc.stress_driven:
-                break
-            R = inc.P @ ds + inc.Q @ deps - inc.r
-            new_state = ref.State(sig1, state.eps + resp.deps, resp.e1, fe1, resp.slip1)
-            tan = self._tangent(new_state, resp.active)
-            J = inc.P + inc.Q @ tan.C
-            try:
-                corr = np.linalg.solve(J, R)
-            except np.linalg.LinAlgError:
-                return self._failed(state, "singular")
-            resid = float(np.linalg.norm(corr)) / p0
-            ds = ds - corr
-            e_guess = resp.e1
-            it += 1
-            if resid <= newton_tol:
-                sig1 = from_mandel(sig0 + ds)
-                resp = self._response(state, sig1, fe1, e_guess, e_tol, e_max_iter)
-                if not resp.ok:
-                    return self._failed(state, resp.reason)
-                deps = to_mandel(resp.deps)
-                break
-            if it >= newton_max_iter or not np.all(np.isfinite(ds)):
-                return self._failed(state, "newton")
+        else:
+            out = self._solve_mixed(
+                state, inc, tan0, fe1, p0, newton_tol, newton_max_iter, newton_accept
+            )
+            if isinstance(out, str):
+                return self._failed(state, out)
+            ds, resp, deps, resid, it = out
+            sig1 = from_mandel(sig0 + ds)
         new_state = ref.State(sig1, state.eps + resp.deps, resp.e1, fe1, resp.slip1)
         eps_scale = max(float(np.linalg.norm(new_state.eps)), eps_abs)
-        err = float(np.linalg.norm(resp.deps - resp.deps_low)) / eps_scale
+        err = float(np.linalg.norm(resp.deps - resp.deps_check)) / eps_scale
         factor = 0.9 * np.sqrt(stol / err) if err > 0.0 else 4.0
         factor = float(min(4.0, max(0.1, factor)))
         status = "ok" if err <= stol else "unreliable"
         return Outcome(
             new_state, None, status, "", err, factor, it, resid, ds, deps, resp.utilisation
         )
+
+    def _solve_mixed(self, state, inc, tan0, fe1, p0, newton_tol, newton_max_iter, newton_accept):
+        """Newton on (d sigma, e1) for an increment with strain constraints.
+
+        Unknowns: the stress increment and the end void ratio; equations: the six
+        constraints and e1 = the void ratio the strain implies. Solving for e1 jointly
+        (rather than by the inner fixed point of the stress-driven response) keeps the
+        system regular at the peak of a strain-driven test, where the inner fixed point
+        folds (its feedback factor vanishes). Returns (ds, response, deps, residual,
+        iterations) or a failure reason.
+        """
+        sig0 = to_mandel(state.sigma)
+        k = (1.0 + state.e) * (1.0 - state.fe) / (1.0 - fe1)
+
+        def jacobian(tan):
+            J = np.zeros((7, 7))
+            J[:6, :6] = inc.P + inc.Q @ tan.A
+            J[:6, 6] = inc.Q @ tan.a_e
+            J[6, :6] = k * (ISO_M @ tan.A)
+            J[6, 6] = 1.0 + k * float(ISO_M @ tan.a_e)
+            return J
+
+        # first guess: the linearised system at the start of the increment
+        try:
+            x0 = np.linalg.solve(jacobian(tan0), np.concatenate([inc.r, [k - 1.0 - state.e]]))
+        except np.linalg.LinAlgError:
+            return "singular"
+        ds, e1 = x0[:6], state.e + x0[6]
+        best = None
+        stalled = 0
+        it = 0
+        step = None  # last Newton correction (for damping after a failed evaluation)
+        while True:
+            resp = self._response_at(state, from_mandel(sig0 + ds), e1, fe1)
+            if not resp.ok:
+                # the trial went past a limit of the planes: damp the last correction
+                if step is None or it >= newton_max_iter:
+                    return resp.reason
+                step = 0.5 * step
+                ds, e1 = ds + step[:6], e1 + step[6]
+                it += 1
+                continue
+            deps = to_mandel(resp.deps)
+            Rc = inc.P @ ds + inc.Q @ deps - inc.r
+            Re = e1 - resp.e1
+            resid = max(constraint_residual(inc, Rc, ds, deps, p0), abs(Re) / (1.0 + e1))
+            if best is None or resid < 0.1 * best[0]:
+                stalled = 0
+            else:
+                stalled += 1
+            if best is None or resid < best[0]:
+                best = (resid, ds, resp._replace(e1=e1), deps, it)
+            if resid <= newton_tol:
+                break
+            if (stalled >= 4 or it >= newton_max_iter) and best[0] <= newton_accept:
+                break
+            if it >= newton_max_iter:
+                return "newton"
+            end = ref.State(from_mandel(sig0 + ds), state.eps + resp.deps, e1, fe1, resp.slip1)
+            tan = self._tangent(end, resp.active)
+            try:
+                step = -np.linalg.solve(jacobian(tan), np.concatenate([Rc, [Re]]))
+            except np.linalg.LinAlgError:
+                return "singular"
+            if not np.all(np.isfinite(step)):
+                return "newton"
+            ds, e1 = ds + step[:6], e1 + step[6]
+            it += 1
+        resid, ds, resp, deps, _ = best
+        return ds, resp, deps, resid, it
 
     def integrate_safe(self, state: ref.State, inc: Increment, *args) -> Outcome:
         """:meth:`integrate`, with any floating-point trouble (overflow, a singular

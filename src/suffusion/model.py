@@ -192,38 +192,98 @@ class PlaneResponse(NamedTuple):
     ok: bool
     reason: str  # "" | "tension" | "limit" | "csl" | "feedback"
     e1: float
-    deps: np.ndarray  # (3,3) strain increment, second order (mid-increment quadrature)
-    deps_low: np.ndarray  # (3,3) first-order estimate (start-of-increment quadrature)
+    deps: np.ndarray  # (3,3) strain increment (midpoint quadrature along the increment)
+    deps_check: np.ndarray  # (3,3) first-order estimate (start of increment), for the error
     slip1: np.ndarray
     active: np.ndarray  # planes that slid in this increment
     utilisation: float  # max over planes of eta / tan_p at the end of the increment
     iterations: int
 
 
-def _plane_displacements(f0, f1, d_slip, rule, c: Constants, order: int):
+def _sliding_direction(fs, ft, fn, fs_end, ft_end):
+    """Unit direction of the shear force (normality of (4) in the plane); where there is
+    no shear force yet (round-off level), the direction at the end of the increment."""
+    T = shear_force(fs, ft)
+    use_end = T <= 1e-12 * fn
+    fs_d = np.where(use_end, fs_end, fs)
+    ft_d = np.where(use_end, ft_end, ft)
+    Td = shear_force(fs_d, ft_d)
+    safe = np.where(Td > 0.0, Td, 1.0)
+    return fs_d / safe, ft_d / safe
+
+
+def _plane_displacements(f0, f1, d_slip, rule, c: Constants, rule_of_quadrature: str):
     """Displacement increment of each plane (global components) for forces f0 -> f1 and
-    sliding increment d_slip. order=2: mid-increment quadrature of k_t, of the sliding
-    direction and of the dilatancy ratio; order=1: start-of-increment values."""
+    sliding increment d_slip. The path integrals of 1/k_t, of the sliding direction and
+    of the dilatancy ratio (s7) over the increment use the mid-increment forces
+    ("midpoint", second order: the solution) or the start-of-increment forces ("start",
+    first order: their difference is the local error estimate, as in Sloan's modified
+    Euler scheme). The normal elastic part is integrated exactly."""
     fn0, fs0, ft0 = f0
     fn1, fs1, ft1 = f1
-    if order == 2:
-        fnq, fsq, ftq = 0.5 * (fn0 + fn1), 0.5 * (fs0 + fs1), 0.5 * (ft0 + ft1)
-    else:
-        fnq, fsq, ftq = fn0, fs0, ft0
-    Tq = shear_force(fsq, ftq)
-    # sliding direction: along the shear force (normality of (4) in the plane)
-    T1 = shear_force(fs1, ft1)
-    use_end = Tq <= 1e-12 * fnq  # no shear force yet (round-off level): use the end direction
-    Tdir = np.where(use_end, T1, Tq)
-    safe = np.where(Tdir > 0.0, Tdir, 1.0)
-    us = np.where(use_end, fs1, fsq) / safe
-    ut = np.where(use_end, ft1, ftq) / safe
-    _, kt = hertz_mindlin_stiffness(fnq, c)
     dn = elastic_normal_displacement(fn1, c) - elastic_normal_displacement(fn0, c)
-    dn = dn + d_slip * dilatancy(Tq, fnq, c.tan_0)  # (s7)
-    ds = (fs1 - fs0) / kt + d_slip * us
-    dt = (ft1 - ft0) / kt + d_slip * ut
+    if rule_of_quadrature == "midpoint":
+        fnq, fsq, ftq = 0.5 * (fn0 + fn1), 0.5 * (fs0 + fs1), 0.5 * (ft0 + ft1)
+        us, ut = _sliding_direction(fsq, ftq, fnq, fs1, ft1)
+        inv_kt = 1.0 / hertz_mindlin_stiffness(fnq, c)[1]
+        dil = dilatancy(shear_force(fsq, ftq), fnq, c.tan_0)
+    else:  # "start": first order, for the error estimate
+        us, ut = _sliding_direction(fs0, ft0, fn0, fs1, ft1)
+        inv_kt = 1.0 / hertz_mindlin_stiffness(fn0, c)[1]
+        dil = dilatancy(shear_force(fs0, ft0), fn0, c.tan_0)
+    dn = dn + d_slip * dil  # (s7)
+    ds = (fs1 - fs0) * inv_kt + d_slip * us
+    dt = (ft1 - ft0) * inv_kt + d_slip * ut
     return dn[:, None] * rule.normals + ds[:, None] * rule.s + dt[:, None] * rule.t
+
+
+def response_at_void_ratio(
+    state: State,
+    sigma1: np.ndarray,
+    e1: float,
+    fe1: float,
+    rule: IntegrationRule,
+    c: Constants,
+) -> PlaneResponse:
+    """Strain increment for the stress path sigma0 -> sigma1 with the end-of-increment
+    void ratio *taken as* e1 (which sets xi (s18) and tan(phi_p) (s8) at the end).
+
+    The returned ``e1`` is the void ratio that this strain implies, (1 + e0)(1 - d eps_v)
+    (1 - fe0)/(1 - fe1) - 1 ((s22)-(s24) with exact kinematics); the increment is
+    consistent when the two agree. Forces, tan(phi_p), xi and k_p are evaluated at the end
+    of the increment; the dilatancy ratio, k_t and the sliding direction at mid-increment.
+    """
+    fe0 = state.fe
+    p1 = float(np.trace(sigma1)) / 3.0
+    if not p1 > 0.0:
+        return _fail("tension", state)
+    if not critical_void_ratio(p1, c) > 0.0:
+        return _fail("csl", state)
+    if not e1 > 0.0:
+        return _fail("feedback", state)
+    f0 = contact_forces(state.sigma, contact_density(state.e, c), rule, c)
+    f1 = contact_forces(sigma1, contact_density(e1, c), rule, c)
+    fn1 = f1[0]
+    if np.any(fn1 <= 0.0):
+        return _fail("tension", state)
+    tan_p = interlocking_friction(e1, p1, c)
+    T1 = _significant_shear(shear_force(f1[1], f1[2]), fn1)
+    util = T1 / (fn1 * tan_p)
+    if not np.max(util) < 1.0:  # (also catches NaN)
+        return _fail("limit", state)
+    kp = plastic_stiffness(fn1, c)
+    slip1 = np.maximum(state.slip, equilibrium_sliding(T1, fn1, tan_p, kp))
+    d_slip = slip1 - state.slip
+    deps = strain_from_displacements(
+        _plane_displacements(f0, f1, d_slip, rule, c, "midpoint"), rule, c
+    )
+    deps_check = strain_from_displacements(
+        _plane_displacements(f0, f1, d_slip, rule, c, "start"), rule, c
+    )
+    e_implied = (1.0 + state.e) * (1.0 - np.trace(deps)) * (1.0 - fe0) / (1.0 - fe1) - 1.0
+    return PlaneResponse(
+        True, "", float(e_implied), deps, deps_check, slip1, d_slip > 0.0, float(np.max(util)), 0
+    )
 
 
 def stress_increment_response(
@@ -236,73 +296,38 @@ def stress_increment_response(
     e_tol: float = 1e-12,
     max_iter: int = 60,
 ) -> PlaneResponse:
-    """Strain increment for the stress path sigma0 -> sigma1 (linear) and fe0 -> fe1.
-
-    Forces, tan(phi_p), xi and k_p are evaluated at the end of the increment, with the
-    end-of-increment void ratio solved as a scalar fixed point (model.md); the dilatancy
-    ratio, k_t and the sliding direction at mid-increment.
-    """
-    e0, fe0 = state.e, state.fe
-    xi0 = contact_density(e0, c)
-    f0 = contact_forces(state.sigma, xi0, rule, c)
-    p1 = float(np.trace(sigma1)) / 3.0
-    if p1 <= 0.0:
-        return _fail("tension", state)
-    ec1 = critical_void_ratio(p1, c)
-    if ec1 <= 0.0:
-        return _fail("csl", state)
-    erosion_factor = (1.0 - fe0) / (1.0 - fe1)
-
-    def phi(e1):
-        xi1 = contact_density(e1, c)
-        f1 = contact_forces(sigma1, xi1, rule, c)
-        fn1 = f1[0]
-        if np.any(fn1 <= 0.0):
-            return None, "tension"
-        tan_p = interlocking_friction(e1, p1, c)
-        T1 = _significant_shear(shear_force(f1[1], f1[2]), fn1)
-        util = T1 / (fn1 * tan_p)
-        if np.max(util) >= 1.0:
-            return None, "limit"
-        kp = plastic_stiffness(fn1, c)
-        slip1 = np.maximum(state.slip, equilibrium_sliding(T1, fn1, tan_p, kp))
-        d_slip = slip1 - state.slip
-        dd = _plane_displacements(f0, f1, d_slip, rule, c, order=2)
-        deps = strain_from_displacements(dd, rule, c)
-        e_new = (1.0 + e0) * (1.0 - np.trace(deps)) * erosion_factor - 1.0
-        return (e_new, deps, f1, slip1, d_slip, float(np.max(util))), ""
-
-    # secant iteration on r(e) = phi(e) - e, safeguarded by halving towards a good point
-    e_a = e_guess if e_guess is not None else (1.0 + e0) * erosion_factor - 1.0
-    out_a, why = phi(e_a)
-    if out_a is None:
-        return _fail(why, state)
-    r_a = out_a[0] - e_a
-    e_b = out_a[0]
+    """Strain increment for the stress path sigma0 -> sigma1 (linear) and fe0 -> fe1,
+    with the end-of-increment void ratio solved as a scalar fixed point (model.md):
+    e1 = the void ratio implied by :func:`response_at_void_ratio` at e1. Secant
+    iteration, safeguarded by halving towards the last good point. No root (the
+    void-ratio feedback runs away) is the plastic limit under stress control."""
+    erosion_factor = (1.0 - state.fe) / (1.0 - fe1)
+    e_a = e_guess if e_guess is not None else (1.0 + state.e) * erosion_factor - 1.0
+    out_a = response_at_void_ratio(state, sigma1, e_a, fe1, rule, c)
+    if not out_a.ok:
+        return out_a
+    r_a = out_a.e1 - e_a
+    e_b = out_a.e1
     it = 1
-    out_b = out_a
     while abs(r_a) > e_tol * (1.0 + abs(e_a)) and it < max_iter:
         if e_b <= 0.0:
             return _fail("feedback", state)
-        out_b, why = phi(e_b)
+        out_b = response_at_void_ratio(state, sigma1, e_b, fe1, rule, c)
         it += 1
-        if out_b is None:
+        if not out_b.ok:
             e_b = 0.5 * (e_a + e_b)
             continue
-        r_b = out_b[0] - e_b
+        r_b = out_b.e1 - e_b
         if abs(r_b) <= e_tol * (1.0 + abs(e_b)):
             e_a, r_a, out_a = e_b, r_b, out_b
             break
         denom = r_b - r_a
-        e_next = e_b - r_b * (e_b - e_a) / denom if denom != 0.0 else out_b[0]
+        e_next = e_b - r_b * (e_b - e_a) / denom if denom != 0.0 else out_b.e1
         e_a, r_a, out_a = e_b, r_b, out_b
         e_b = e_next
     if abs(r_a) > e_tol * (1.0 + abs(e_a)):
         return _fail("feedback", state)
-    e1, deps, f1, slip1, d_slip, util = out_a
-    dd_low = _plane_displacements(f0, f1, d_slip, rule, c, order=1)
-    deps_low = strain_from_displacements(dd_low, rule, c)
-    return PlaneResponse(True, "", e1, deps, deps_low, slip1, d_slip > 0.0, util, it)
+    return out_a._replace(e1=e_a, iterations=it)
 
 
 def _fail(reason: str, state: State) -> PlaneResponse:
@@ -323,6 +348,8 @@ class Tangent(NamedTuple):
     C: np.ndarray  # (6,6)
     c_fe: np.ndarray  # (6,)
     feedback: float
+    A: np.ndarray | None = None  # (6,6) d eps / d sigma at fixed e
+    a_e: np.ndarray | None = None  # (6,) d eps / d e at fixed sigma
 
 
 def plane_utilisation(state: State, rule: IntegrationRule, c: Constants) -> np.ndarray:
@@ -425,7 +452,7 @@ def tangent(
     feedback = 1.0 + (1.0 + e) * tr_ae
     Cm = AM - ((1.0 + e) / feedback) * np.outer(aeM, tr_A)
     c_fe = aeM * (1.0 + e) / ((1.0 - fe) * feedback)
-    return Tangent(Cm, c_fe, feedback)
+    return Tangent(Cm, c_fe, feedback, AM, aeM)
 
 
 def initial_state(

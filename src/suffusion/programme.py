@@ -264,7 +264,12 @@ class Settings:
     rule : integration rule name (see :func:`suffusion.rules.available_rules`) or a CSV path.
     stol : relative local error tolerance of a substep (Sloan-type error control).
     eps_abs : strain floor of the relative error measure.
-    newton_tol, newton_max_iter : mixed-control iteration to consistency.
+    newton_tol, newton_max_iter : mixed-control iteration to consistency: the largest
+        constraint residual, each row relative to the size of its terms.
+    newton_accept : near a limit point (the peak of a strain-driven test) the end void
+        ratio is ill-conditioned and the residual can stall above newton_tol; the best
+        iterate is accepted if its residual is within newton_accept (recorded in the
+        step's diagnostics as max_residual).
     e_tol, e_max_iter : end-of-increment void-ratio fixed point.
     h_min : smallest substep, as a fraction of an output increment; below it a
         stress-driven step has reached its plastic limit (or the run fails).
@@ -282,6 +287,7 @@ class Settings:
     stol: float = 1e-4
     eps_abs: float = 1e-5
     newton_tol: float = 1e-10
+    newton_accept: float = 1e-6
     newton_max_iter: int = 30
     e_tol: float = 1e-13
     e_max_iter: int = 60

@@ -1,0 +1,246 @@
+"""The Numba kernels (suffusion.kernels) against the NumPy reference (suffusion.model)."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+import suffusion as sf
+from suffusion import kernels
+from suffusion import model as ref
+from suffusion.material import get_preset
+from suffusion.material_point import MaterialPoint
+
+RTOL = 1e-10  # kernel vs reference, one evaluation (norm-wise relative)
+PROG_RTOL = 1e-9  # whole programmes, result columns
+
+MATERIAL = {"preset": "hicher2013_table1"}
+PROGRAMMES = {
+    "drained_triaxial": {
+        "material": MATERIAL,
+        "initial": {"p_kPa": 300, "e": 0.3},
+        "steps": [{"kind": "drained_triaxial", "until": {"eps_a": 0.02}}],
+    },
+    "erosion": {
+        "material": MATERIAL,
+        "initial": {"p_kPa": 300, "e": 0.3},
+        "steps": [
+            {"kind": "drained_triaxial", "until": {"q_kPa": 300}},
+            {"kind": "erosion", "until": {"fe": 0.1}},
+        ],
+    },
+    "constant_q": {
+        "material": MATERIAL,
+        "initial": {"p_kPa": 300, "e": 0.45},
+        "steps": [
+            {"kind": "drained_triaxial", "until": {"q_kPa": 300}},
+            {"kind": "constant_q", "until": {"p_kPa": 150, "event": "instability"}},
+        ],
+    },
+}
+
+
+def rel(a, b) -> float:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    scale = np.linalg.norm(a)
+    d = np.linalg.norm(a - b)
+    return float(d / scale) if scale > 0 else float(d)
+
+
+@functools.cache
+def setup(rule_name="bazant-oh-37", kp_scaling="hertz"):
+    rule = sf.get_rule(rule_name)
+    mat = get_preset("hicher2013_table1")
+    if kp_scaling != mat.kp_scaling:
+        import dataclasses
+
+        mat = dataclasses.replace(mat, kp_scaling=kp_scaling)
+    c = ref.Constants.from_material(mat)
+    return rule, c, kernels.make_response(rule, c), kernels.make_tangent(rule, c)
+
+
+def random_cases(rule, c, n, seed):
+    """Admissible random states and stress targets (sigma1 near sigma0)."""
+    rng = np.random.default_rng(seed)
+    cases = []
+    while len(cases) < n:
+        p = rng.uniform(30e3, 600e3)
+        d = rng.normal(size=(3, 3))
+        d = 0.5 * (d + d.T)
+        d -= np.trace(d) / 3.0 * np.eye(3)
+        d *= rng.uniform(0.0, 0.7) * p / np.linalg.norm(d)
+        sigma = p * np.eye(3) + d
+        if np.linalg.eigvalsh(sigma).min() <= 0.0:
+            continue
+        e = rng.uniform(0.3, 0.6)
+        fe = rng.uniform(0.0, 0.2)
+        with np.errstate(all="ignore"):
+            st = ref.initial_state(sigma, e, fe, rule, c)
+        if not (np.all(np.isfinite(st.slip)) and np.all(st.slip >= 0.0)):
+            continue  # beyond the plastic limit at this e: not an admissible state
+        dsig = rng.normal(size=(3, 3)) * rng.choice([1e-4, 1e-3, 1e-2, 5e-2]) * p
+        sigma1 = sigma + 0.5 * (dsig + dsig.T)
+        fe1 = fe + rng.choice([0.0, rng.uniform(0.0, 0.01)])
+        e_guess = None if rng.random() < 0.5 else e * (1.0 + rng.normal() * 1e-3)
+        cases.append((st, sigma1, fe1, e_guess))
+    return cases
+
+
+def real_shear(sigma, e, rule, c):
+    """Planes whose end-of-increment shear force is above round-off (T > 1e-12 f_n)."""
+    fn, fs, ft = ref.contact_forces(sigma, ref.contact_density(e, c), rule, c)
+    return ref.shear_force(fs, ft) > 1e-12 * fn
+
+
+def check_response(a: ref.PlaneResponse, b: ref.PlaneResponse, sigma1, rule, c):
+    assert (a.ok, a.reason) == (b.ok, b.reason)
+    assert a.iterations == b.iterations
+    if not a.ok:
+        return 0.0
+    # The active set must agree on every plane with a shear force. On a plane whose shear
+    # force is zero up to round-off (T ~ 1e-17 f_n under axisymmetric stress) the
+    # reference's own T is 0 or 1e-17 depending on how np.einsum's SIMD lanes fall on the
+    # (allocation-dependent) alignment of the traction array, so "slid by 1e-23 m" is
+    # noise there; model.tangent ignores such planes (T <= 1e-12 f_n) anyway.
+    real = real_shear(sigma1, a.e1, rule, c)
+    assert np.array_equal(np.asarray(a.active, bool)[real], np.asarray(b.active, bool)[real])
+    r = max(
+        rel(a.deps, b.deps),
+        rel(a.deps_check, b.deps_check),
+        rel(a.slip1, b.slip1),
+        rel(a.e1, b.e1),
+        rel(a.utilisation, b.utilisation),
+    )
+    assert r <= RTOL
+    return r
+
+
+def check_tangent(a: ref.Tangent, b: ref.Tangent):
+    r = max(
+        rel(a.C, b.C),
+        rel(a.c_fe, b.c_fe),
+        rel(a.feedback, b.feedback),
+        rel(a.A, b.A),
+        rel(a.a_e, b.a_e),
+    )
+    assert r <= RTOL
+    return r
+
+
+@pytest.mark.parametrize(
+    "rule_name,kp_scaling",
+    [("bazant-oh-37", "hertz"), ("bazant-oh-21", "hertz"), ("bazant-oh-37", "constant")],
+)
+def test_random_states(rule_name, kp_scaling):
+    rule, c, resp, tan = setup(rule_name, kp_scaling)
+    reasons = set()
+    for st, sigma1, fe1, e_guess in random_cases(rule, c, 150, seed=hash(rule_name) % 1000):
+        with np.errstate(all="ignore"):
+            a = ref.stress_increment_response(st, sigma1, fe1, rule, c, e_guess, 1e-12, 60)
+        b = resp(st, sigma1, fe1, e_guess, 1e-12, 60)
+        check_response(a, b, sigma1, rule, c)
+        reasons.add(a.reason)
+        actives = [None] + ([a.active] if a.ok else [])
+        for act in actives:
+            check_tangent(ref.tangent(st, rule, c, act), tan(st, act))
+    assert "" in reasons  # most cases converge
+
+
+def test_failure_reasons():
+    rule, c, resp, _ = setup()
+    st = ref.initial_state(np.diag([200e3, 200e3, 400e3]), 0.35, 0.0, rule, c)
+    cases = {
+        "tension": np.diag([-1e3, -1e3, -1e3]),
+        "csl": np.eye(3) * 1e12,  # e_c <= 0 far up the CSL
+        "limit": np.diag([50e3, 50e3, 2000e3]),
+    }
+    for reason, sigma1 in cases.items():
+        a = ref.stress_increment_response(st, sigma1, 0.0, rule, c)
+        b = resp(st, sigma1, 0.0, None, 1e-12, 60)
+        assert a.reason == b.reason == reason
+        assert not b.ok and b.iterations == 0 and b.e1 == st.e
+
+
+class _Recorder(MaterialPoint):
+    """A reference material point that records every response and tangent call."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.responses, self.tangents, self.responses_at = [], [], []
+        resp, tan, resp_at = self._response, self._tangent, self._response_at
+
+        def r(s, sig, fe, eg, tol, it):
+            self.responses.append((s, sig, fe, eg, tol, it))
+            return resp(s, sig, fe, eg, tol, it)
+
+        def r_at(s, sig, e1, fe):
+            self.responses_at.append((s, sig, e1, fe))
+            return resp_at(s, sig, e1, fe)
+
+        self._response_at = r_at
+
+        def t(s, act):
+            self.tangents.append((s, None if act is None else np.array(act)))
+            return tan(s, act)
+
+        self._response, self._tangent = r, t
+
+
+@functools.cache
+def recorded(name):
+    prog = sf.Programme.from_dict(dict(PROGRAMMES[name], settings={"backend": "reference"}))
+    mp = _Recorder(prog.material, prog.settings.rule, "reference")
+    result = sf.run(prog, mp=mp)
+    return mp, result
+
+
+@pytest.mark.parametrize("name", list(PROGRAMMES))
+def test_visited_states(name):
+    mp, _ = recorded(name)
+    resp = kernels.make_response(mp.rule, mp.constants)
+    tan = kernels.make_tangent(mp.rule, mp.constants)
+    resp_at = kernels.make_response_at(mp.rule, mp.constants)
+    assert len(mp.responses) + len(mp.responses_at) > 50
+    for st, sig, e1, fe in mp.responses_at[::3]:
+        a = ref.response_at_void_ratio(st, sig, e1, fe, mp.rule, mp.constants)
+        check_response(a, resp_at(st, sig, e1, fe), sig, mp.rule, mp.constants)
+    for args in mp.responses[::3]:
+        a = ref.stress_increment_response(
+            args[0], args[1], args[2], mp.rule, mp.constants, *args[3:]
+        )
+        check_response(a, resp(*args), args[1], mp.rule, mp.constants)
+    for st, act in mp.tangents[::3]:
+        check_tangent(ref.tangent(st, mp.rule, mp.constants, act), tan(st, act))
+
+
+@pytest.mark.parametrize("name", list(PROGRAMMES))
+def test_programme_fast_vs_reference(name):
+    _, a = recorded(name)
+    prog = sf.Programme.from_dict(dict(PROGRAMMES[name], settings={"backend": "fast"}))
+    b = sf.run(prog)
+    assert a.status == b.status
+    assert [e.kind for e in a.events] == [e.kind for e in b.events]
+    assert len(a.rows) == len(b.rows)
+    for col in a.columns:
+        x = np.asarray(a[col])
+        if x.dtype.kind in "fi":
+            assert rel(x, b[col]) <= PROG_RTOL, col
+
+
+def test_strain_increment_fast_vs_reference():
+    """A pure strain increment (as a finite-element code would call it), both backends."""
+    rule, c, _, _ = setup()
+    mat = get_preset("hicher2013_table1")
+    st = ref.initial_state(np.diag([300e3, 300e3, 450e3]), 0.32, 0.0, rule, c)
+    deps = np.diag([-2e-5, -2e-5, 1e-4])
+    a = MaterialPoint(mat, rule, "reference").integrate(st, sf.Increment.strain(deps))
+    b = MaterialPoint(mat, rule, "fast").integrate(st, sf.Increment.strain(deps))
+    assert (a.status, a.reason, a.iterations) == (b.status, b.reason, b.iterations)
+    assert rel(a.dsigma, b.dsigma) <= RTOL and rel(a.state.slip, b.state.slip) <= RTOL
+    assert rel(a.state.e, b.state.e) <= RTOL
+
+
+def test_warmup_runs():
+    kernels.warmup()
