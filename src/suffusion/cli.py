@@ -1,0 +1,368 @@
+"""The command line: ``suffusion run PROGRAMME.toml --out DIR`` and friends.
+
+A thin skin over the Python API (:func:`suffusion.io.load_programme`, :func:`suffusion.run`,
+:func:`suffusion.io.write_outputs`). Exit codes of ``run``:
+
+0  the programme ran to its end, or to an event it was told to stop at
+1  numerical failure (the partial result is written), or an internal error
+2  bad input (one line ``error: ...`` on stderr; nothing is run)
+3  the material reached its plastic limit, or a safety cap was hit, before a target it was
+   not told to stop at (the result is written; its status says so)
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import os
+import sys
+import textwrap
+
+from . import __version__
+from .errors import InputError, NumericalFailure
+from .programme import DIRECTIONS, EVENTS, MIXED_COMPONENTS, STEP_KEYS, STEP_KINDS, UNTIL_KEYS
+from .programme import Settings as _Settings
+
+__all__ = ["main", "EXIT_OK", "EXIT_FAILED", "EXIT_INPUT", "EXIT_LIMIT"]
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_INPUT = 2
+EXIT_LIMIT = 3
+
+#: subcommands whose arguments are handed, untouched, to another module's ``main(argv)``
+DISPATCH = {
+    "reproduce": ("suffusion.reproduce", "reproduce the figures of a paper"),
+    "bench": ("suffusion.bench", "benchmark the backends"),
+    "replay": ("suffusion.replay", "re-run the reproducer file of a numerical failure"),
+}
+
+_KIND_TEXT = {
+    "isotropic": "equal principal stresses; p' driven",
+    "oedometer": "radial strain 0; eps_a driven",
+    "drained_triaxial": "radial stress constant; eps_a driven",
+    "undrained_triaxial": "eps_v = 0 at constant total radial stress; eps_a driven; u_kPa output",
+    "constant_q": "q held; p' driven (falls by default); u_kPa = the fall of p'",
+    "erosion": "stresses held; fe driven (rises)",
+    "mixed": "six linear constraints on (dsigma, deps); time 0 -> 1 over the step",
+}
+
+
+def _settings_lines() -> list[str]:
+    lines = []
+    for f in dataclasses.fields(_Settings):
+        lines.append(f"  {f.name} = {f.default!r}")
+    return lines
+
+
+def _run_epilog() -> str:
+    kinds = []
+    width = max(len(k) for k in STEP_KINDS)
+    for k in STEP_KINDS:
+        kinds.append(f"  {k:<{width}}  {_KIND_TEXT.get(k, '')}")
+        kinds.append(f"  {'':<{width}}    until keys: {', '.join(UNTIL_KEYS[k])}")
+        kinds.append(f"  {'':<{width}}    direction:  {' | '.join(DIRECTIONS[k])}")
+    events = " | ".join(f'"{e}"' for e in EVENTS)
+    mixed = textwrap.fill(
+        ", ".join(MIXED_COMPONENTS), width=88, initial_indent="    ", subsequent_indent="    "
+    )
+    try:
+        from .material import PRESETS
+
+        presets = ", ".join(PRESETS)
+    except Exception:  # pragma: no cover - help must never fail
+        presets = "see `suffusion presets`"
+    try:
+        from .rules import available_rules
+
+        rules = ", ".join(available_rules())
+    except Exception:  # pragma: no cover
+        rules = "see `suffusion rules`"
+    text = f"""\
+programme file (TOML):
+  [material]
+  preset = "hicher2013_table1"   # {presets}
+                                 # any material field may be overridden, e.g. phi_mu_deg = 28
+                                 # (`suffusion show-preset NAME` prints every field)
+  [initial]                      # isotropic start: p_kPa and e (or sigma_a_kPa and
+  p_kPa = 300                    # sigma_r_kPa, and e); fe = 0 unless given
+  e = 0.30
+  [settings]                     # optional, see "settings" below
+  rule = "bazant-oh-37"
+  [[steps]]
+  kind = "drained_triaxial"
+  until = {{ q_kPa = 300 }}        # the first condition reached ends the step
+  [[steps]]
+  kind = "erosion"
+  until = {{ fe = 0.12, eps_a = 0.25, event = "plastic_limit" }}
+
+  Values are in kPa and strain/fe as fractions (compression positive). Targets are totals
+  since the start of the programme, except u_kPa (since the step began) and time (mixed).
+  Every step needs `until`: one or more target keys of its kind and/or
+  event = {events} (or a list of both). The step stops at the first one reached.
+
+step kinds:
+{chr(10).join(kinds)}
+
+step keys: {", ".join(STEP_KEYS)}
+  increment       output increment of the driving variable (eps_a, p' in kPa, fe, time); > 0
+  max_increments  cap on the number of output increments of the step
+  constraints     mixed only: six tables, each {{ <component> = coefficient, ..., value = v }}:
+                  that combination of the increments over the whole step equals v.
+                  Components:
+{mixed}
+                  The six rows must be independent (a singular set is an input error).
+  erosion         mixed only: the rise of fe over the whole step
+
+direction (from the targets unless `direction` is given):
+  drained_triaxial, undrained_triaxial: extension by a negative q_kPa target, or a q_kPa, eta
+    or eps_a target below the current value, or direction = "extension"; else compression.
+  isotropic, oedometer: unloading by a p_kPa (oedometer: eps_a, sigma_a_kPa, p_kPa, q_kPa)
+    target below the current value, or direction = "unloading"; else loading.
+  constant_q: p' falls at constant q by default (direction = "decrease"); p' rises by a
+    p_kPa target above the current p', or direction = "increase".
+  erosion: fe rises.  mixed: time runs from 0 to 1.
+  Targets on both sides of the current state are an input error: give `direction`.
+
+settings (keys and defaults):
+{chr(10).join(_settings_lines())}
+  rules: {rules}, or the path of a rule CSV
+
+outputs in DIR: result.csv (one row per output increment), events.json (status, events with
+  their state, per-step diagnostics, the programme as run) and the PNG charts q_eps_a,
+  eps_v_eps_a, e_ln_p, p_q (and erosion_eps_fe when the programme erodes).
+
+exit codes:
+  0  the programme ran to its end, or to an event it was told to stop at (status "completed")
+  1  numerical failure: the partial result is written (status "failed"); or an internal error
+  2  bad input: one line "error: ..." naming the field; nothing is run
+  3  plastic limit or safety cap reached before a target it was not told to stop at
+     (status "plastic_limit" or "cap_hit"; the result is written)
+"""
+    return text
+
+
+class _Bar:
+    """A text progress bar on a terminal stream."""
+
+    def __init__(self, stream, width: int = 30):
+        self.stream = stream
+        self.width = width
+        self.last = -1
+        self.started = False
+
+    def __call__(self, fraction: float) -> None:
+        frac = min(max(float(fraction), 0.0), 1.0)
+        pct = int(frac * 100)
+        if pct == self.last:
+            return
+        self.last = pct
+        n = int(frac * self.width)
+        self.stream.write(f"\r[{'#' * n}{'.' * (self.width - n)}] {pct:3d}%")
+        self.stream.flush()
+        self.started = True
+
+    def close(self) -> None:
+        if self.started:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.started = False
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="suffusion",
+        description=(
+            "Chang & Hicher contact-plane model of granular soil with particle removal "
+            "(suffusion): element tests from a TOML programme."
+        ),
+        epilog="`suffusion run --help` documents the programme file and the exit codes.",
+    )
+    p.add_argument("--version", action="version", version=f"suffusion {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    r = sub.add_parser(
+        "run",
+        help="run a programme: writes DIR/result.csv, DIR/events.json and the charts",
+        description="Run the element test described by PROGRAMME.toml.",
+        epilog=_run_epilog(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    r.add_argument("programme", metavar="PROGRAMME.toml", help="the programme file")
+    r.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
+    r.add_argument("--no-plots", action="store_true", help="do not write the PNG charts")
+    r.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
+    r.add_argument(
+        "--backend",
+        choices=("reference", "fast"),
+        default=None,
+        help="override settings.backend: reference (NumPy) or fast (Numba)",
+    )
+
+    sub.add_parser("presets", help="list the material presets with their citation")
+    sub.add_parser("rules", help="list the integration rules")
+    sp = sub.add_parser("show-preset", help="print a preset as a [material] TOML table")
+    sp.add_argument("name", metavar="NAME")
+    for name, (_mod, text) in DISPATCH.items():
+        sub.add_parser(name, help=text + " (own options: suffusion " + name + " --help)")
+    return p
+
+
+def _error(message: str) -> None:
+    line = " ".join(str(message).split())
+    print(f"error: {line}", file=sys.stderr)
+
+
+def _dispatch(name: str, rest: list[str]) -> int:
+    module = DISPATCH[name][0]
+    try:
+        mod = importlib.import_module(module)
+        entry = mod.main
+    except (ImportError, AttributeError):
+        _error(f"{name} is not available in this build")
+        return EXIT_INPUT
+    rc = entry(rest)
+    return int(rc or 0)
+
+
+def _cmd_presets() -> int:
+    from .material import PRESETS
+
+    for name, mat in PRESETS.items():
+        print(f"{name}\n    {mat.citation}")
+    return EXIT_OK
+
+
+def _cmd_rules() -> int:
+    from .rules import DEFAULT_RULE, available_rules, get_rule
+
+    for name in available_rules():
+        rule = get_rule(name)
+        deg = f", exact to degree {rule.degree}" if rule.degree is not None else ""
+        default = " (default)" if name == DEFAULT_RULE else ""
+        print(f"{name}: {len(rule.weights)} directions{deg}{default}")
+    return EXIT_OK
+
+
+def _cmd_show_preset(name: str) -> int:
+    from .material import get_preset
+
+    sys.stdout.write(get_preset(name).to_toml())
+    return EXIT_OK
+
+
+def _check_backend(programme, backend: str | None):
+    where = "--backend"
+    if backend is None:
+        backend = programme.settings.backend
+        where = "settings.backend"
+    else:
+        settings = dataclasses.replace(programme.settings, backend=backend)
+        programme = dataclasses.replace(programme, settings=settings)
+    if backend == "fast":
+        try:
+            importlib.import_module("suffusion.kernels")
+        except ImportError:
+            raise InputError(
+                where,
+                "fast",
+                "'reference' (the fast backend is not available in this build)",
+            ) from None
+    return programme
+
+
+def _cmd_run(args) -> int:
+    from .driver import run_programme
+    from .io import load_programme, prepare_out_dir, write_outputs
+
+    try:
+        programme = load_programme(args.programme)
+        programme = _check_backend(programme, args.backend)
+        prepare_out_dir(args.out)
+    except InputError as exc:
+        _error(exc)
+        return EXIT_INPUT
+
+    bar = _Bar(sys.stderr) if (not args.quiet and sys.stderr.isatty()) else None
+    plots = not args.no_plots
+    try:
+        result = run_programme(programme, progress=bar)
+    except InputError as exc:
+        if bar:
+            bar.close()
+        partial = getattr(exc, "partial_result", None)
+        if partial is not None and any(r["step"] > 0 for r in partial.rows):
+            partial.status = "failed"
+            partial.diagnostics.append({"outcome": "input_error", "message": str(exc)})
+            write_outputs(partial, args.out, plots=plots)
+            _error(f"{exc} (partial result written to {args.out})")
+        else:
+            _error(exc)
+        return EXIT_INPUT
+    except NumericalFailure as exc:
+        if bar:
+            bar.close()
+        print(f"numerical failure: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_FAILED
+    if bar:
+        bar.close()
+    write_outputs(result, args.out, plots=plots)
+    n_rows, n_ev = len(result.rows), len(result.events)
+    where = f"{n_rows} rows, {n_ev} events -> {args.out}"
+    if result.status == "completed":
+        if not args.quiet:
+            print(f"completed: {where}")
+        return EXIT_OK
+    last = result.events[-1] if result.events else None
+    at = f" at step {last.step} ({last.message})" if last is not None else ""
+    if result.status == "plastic_limit":
+        print(f"plastic limit reached before a target{at}; result written: {where}")
+        return EXIT_LIMIT
+    if result.status == "cap_hit":
+        print(f"safety cap hit before a target{at}; result written: {where}")
+        return EXIT_LIMIT
+    print(f"numerical failure{at}; partial result written: {where}", file=sys.stderr)
+    return EXIT_FAILED
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``suffusion`` console script; returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if argv and argv[0] in DISPATCH:
+            return _dispatch(argv[0], argv[1:])
+        parser = _parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # --help, --version, or a usage error (argparse prints it)
+            code = exc.code
+            return code if isinstance(code, int) else (0 if code is None else EXIT_INPUT)
+        if args.command is None:
+            parser.print_help(sys.stderr)
+            return EXIT_INPUT
+        if args.command == "run":
+            return _cmd_run(args)
+        if args.command == "presets":
+            return _cmd_presets()
+        if args.command == "rules":
+            return _cmd_rules()
+        if args.command == "show-preset":
+            return _cmd_show_preset(args.name)
+        return EXIT_INPUT  # pragma: no cover - every command is handled above
+    except InputError as exc:
+        _error(exc)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        if os.environ.get("SUFFUSION_DEBUG") == "1":
+            raise
+        msg = " ".join(f"{type(exc).__name__}: {exc}".split())
+        print(f"internal error: {msg} (set SUFFUSION_DEBUG=1 for a traceback)", file=sys.stderr)
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

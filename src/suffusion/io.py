@@ -1,0 +1,131 @@
+"""Reading programmes from TOML and writing a result's files.
+
+`load_programme` turns a TOML file into a validated :class:`~suffusion.programme.Programme`
+(every problem is a :class:`~suffusion.errors.ProgrammeError` or another
+:class:`~suffusion.errors.InputError` naming the field). `prepare_out_dir` checks that an
+output folder can be created and written *before* anything is run, and `write_outputs` writes
+``result.csv``, ``events.json`` and the PNG charts, each through a temporary file and a rename
+so that an interrupted run never leaves a half-written file that looks whole.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import tomllib
+from pathlib import Path
+
+from .errors import InputError, ProgrammeError
+from .programme import Programme
+from .result import Result
+
+__all__ = ["load_programme", "prepare_out_dir", "write_outputs", "OUT_ALLOWED"]
+
+OUT_ALLOWED = "a folder that can be created and written"
+
+
+def _short(message: str, limit: int = 120) -> str:
+    line = " ".join(str(message).split())
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
+def load_programme(path: str | os.PathLike) -> Programme:
+    """Read and validate the programme in the TOML file ``path``.
+
+    Raises
+    ------
+    ProgrammeError
+        The file is missing, unreadable, not UTF-8, not valid TOML, or an entry of the
+        programme is not allowed (see ``suffusion run --help`` for the schema).
+    InputError
+        Other bad inputs found while validating (material parameters, settings, ...).
+    """
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise ProgrammeError(str(p), None, "an existing programme file (.toml)") from None
+    except IsADirectoryError:
+        raise ProgrammeError(str(p), "a folder", "a programme file (.toml)") from None
+    except OSError as exc:
+        raise ProgrammeError(str(p), _short(exc.strerror or exc), "a readable file") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ProgrammeError(str(p), _short(exc), "a UTF-8 text file (valid TOML)") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProgrammeError(str(p), _short(exc), "valid TOML") from None
+    return Programme.from_dict(data)
+
+
+def prepare_out_dir(path: str | os.PathLike) -> Path:
+    """Create the output folder ``path`` if needed and check that it can be written.
+
+    Raises
+    ------
+    InputError
+        ``InputError("--out", path, "a folder that can be created and written")`` when the
+        folder cannot be created (e.g. a path under a regular file) or written.
+    """
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(
+            "--out", str(path), OUT_ALLOWED, _short(exc.strerror or str(exc))
+        ) from None
+    if not out.is_dir():
+        raise InputError("--out", str(path), OUT_ALLOWED, "it exists and is not a folder")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=out, prefix=".suffusion-write-test.", suffix=".tmp")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise InputError(
+            "--out", str(path), OUT_ALLOWED, _short(exc.strerror or str(exc))
+        ) from None
+    return out
+
+
+def _save_figure_atomic(fig, path: Path, dpi: int) -> None:
+    from .plotting import save_figure
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
+    os.close(fd)
+    try:
+        save_figure(fig, tmp, dpi=dpi)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def write_outputs(
+    result: Result, out_dir: str | os.PathLike, plots: bool = True, dpi: int = 120
+) -> list[Path]:
+    """Write ``result.csv``, ``events.json`` and (if ``plots``) the PNG charts to ``out_dir``.
+
+    Every file is written to a temporary name in the same folder and renamed into place.
+    Returns the paths written.
+    """
+    out = prepare_out_dir(out_dir)
+    written = []
+    csv_path = out / "result.csv"
+    result.to_csv(csv_path)
+    written.append(csv_path)
+    json_path = out / "events.json"
+    result.to_json(json_path)
+    written.append(json_path)
+    if plots and len(result.rows) > 0:
+        from .plotting import plot_result
+
+        for name, fig in plot_result(result).items():
+            path = out / f"{name}.png"
+            _save_figure_atomic(fig, path, dpi)
+            written.append(path)
+    return written

@@ -1,0 +1,421 @@
+"""The command line: examples, outputs, determinism, exit codes and the bad-input answers."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from suffusion.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples" / "programmes"
+EXAMPLE_NAMES = (
+    "isotropic",
+    "oedometer",
+    "drained_triaxial",
+    "drained_extension",
+    "undrained_triaxial",
+    "constant_q",
+    "erosion",
+    "mixed",
+)
+PLOTS = ("q_eps_a.png", "eps_v_eps_a.png", "e_ln_p.png", "p_q.png")
+STEP_KINDS_IN_EXAMPLES = {
+    "isotropic": "isotropic",
+    "oedometer": "oedometer",
+    "drained_triaxial": "drained_triaxial",
+    "drained_extension": "drained_triaxial",
+    "undrained_triaxial": "undrained_triaxial",
+    "constant_q": "constant_q",
+    "erosion": "erosion",
+    "mixed": "mixed",
+}
+
+BASE = """\
+[material]
+preset = "hicher2013_table1"
+{material}
+[initial]
+p_kPa = {p}
+e = {e}
+{initial}
+[settings]
+{settings}
+"""
+
+
+def programme(steps: str, *, material="", initial="", settings="", p=300, e=0.3) -> str:
+    return BASE.format(material=material, initial=initial, settings=settings, p=p, e=e) + steps
+
+
+DRAINED_SHORT = """
+[[steps]]
+kind = "drained_triaxial"
+until = { q_kPa = 100 }
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "prog.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+# -- the examples ---------------------------------------------------------------------------
+
+
+def test_every_step_kind_has_an_example():
+    from suffusion.programme import STEP_KINDS
+
+    assert set(STEP_KINDS_IN_EXAMPLES.values()) == set(STEP_KINDS)
+    assert {p.stem for p in EXAMPLES.glob("*.toml")} >= set(EXAMPLE_NAMES)
+
+
+@pytest.mark.parametrize("name", EXAMPLE_NAMES)
+def test_example_runs_and_writes_outputs(name, tmp_path, capsys):
+    out = tmp_path / name
+    rc = main(["run", str(EXAMPLES / f"{name}.toml"), "--out", str(out)])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    assert "Traceback" not in captured.err
+    for f in ("result.csv", "events.json") + PLOTS:
+        assert (out / f).is_file() and (out / f).stat().st_size > 0, f
+    assert (out / "erosion_eps_fe.png").is_file() == (name == "erosion")
+    ev = json.loads((out / "events.json").read_text())
+    assert ev["status"] == "completed"
+    assert all({"kind", "step", "state"} <= set(e) for e in ev["events"])
+    kinds = {s["kind"] for s in ev["programme"]["steps"]}
+    assert STEP_KINDS_IN_EXAMPLES[name] in kinds
+    header = (out / "result.csv").read_text().splitlines()[0].split(",")
+    for col in ("step", "kind", "eps_a", "eps_v", "p_kPa", "q_kPa", "e", "fe", "u_kPa"):
+        assert col in header
+    assert not list(out.glob(".*.tmp")) and not list(out.glob(".*.png"))  # no temp files left
+
+
+def test_same_programme_twice_gives_identical_bytes(tmp_path, capsys):
+    prog = EXAMPLES / "erosion.toml"
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["run", str(prog), "--out", str(a), "--quiet"]) == 0
+    assert main(["run", str(prog), "--out", str(b), "--quiet"]) == 0
+    for f in ("result.csv", "events.json", "erosion_eps_fe.png", "q_eps_a.png"):
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+    assert capsys.readouterr().out == ""  # --quiet
+
+
+def test_no_plots(tmp_path, capsys):
+    prog = write(tmp_path, programme(DRAINED_SHORT))
+    out = tmp_path / "out"
+    assert main(["run", str(prog), "--out", str(out), "--no-plots"]) == 0
+    assert (out / "result.csv").is_file() and not list(out.glob("*.png"))
+    assert "completed" in capsys.readouterr().out
+
+
+# -- help and the small commands --------------------------------------------------------------
+
+
+def test_run_help_documents_the_schema(capsys):
+    from suffusion.programme import MIXED_COMPONENTS, STEP_KINDS, UNTIL_KEYS, Settings
+
+    assert main(["run", "--help"]) == 0
+    text = capsys.readouterr().out
+    for kind in STEP_KINDS:
+        assert kind in text
+        assert ", ".join(UNTIL_KEYS[kind]) in text
+    for comp in MIXED_COMPONENTS:
+        assert comp in text
+    for name in Settings.__dataclass_fields__:
+        assert f"  {name} = " in text
+    for word in ("[material]", "[initial]", "[[steps]]", "extension", "unloading", "increase"):
+        assert word in text
+    for code in ("0  ", "1  ", "2  ", "3  "):
+        assert code in text
+
+
+def test_version_presets_rules_show_preset(capsys):
+    import suffusion
+
+    assert main(["--version"]) == 0
+    assert suffusion.__version__ in capsys.readouterr().out
+    assert main(["presets"]) == 0
+    out = capsys.readouterr().out
+    assert "hicher2013_table1" in out and "Géotechnique" in out
+    assert main(["rules"]) == 0
+    out = capsys.readouterr().out
+    assert "bazant-oh-37" in out and "37 directions" in out
+    assert main(["show-preset", "hicher2013_table1"]) == 0
+    text = capsys.readouterr().out
+    import tomllib
+
+    from suffusion import Material, get_preset
+
+    assert Material.from_dict(tomllib.loads(text)["material"]) == get_preset("hicher2013_table1")
+    assert main(["show-preset", "hicher2013_tabel1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: preset") and "hicher2013_table1" in err
+
+
+def test_no_command_is_a_usage_error(capsys):
+    assert main([]) == 2
+    assert "usage" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("sub", ["reproduce", "bench", "replay"])
+def test_dispatch_missing_or_delegated(sub, capsys, monkeypatch):
+    import importlib
+    import types
+
+    calls = []
+    fake = types.ModuleType(f"suffusion.{sub}")
+    fake.main = lambda argv: calls.append(argv) or 0
+    monkeypatch.setitem(sys.modules, f"suffusion.{sub}", fake)
+    assert main([sub, "--help", "x"]) == 0
+    assert calls == [["--help", "x"]]
+
+    def fail(name, *a, **k):
+        raise ImportError(name)
+
+    monkeypatch.setattr(importlib, "import_module", fail)
+    assert main([sub, "x"]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {sub} is not available in this build"
+
+
+# -- exit 3: the plastic limit before a target ------------------------------------------------
+
+
+def test_q_target_above_plastic_limit_exits_3(tmp_path, capsys):
+    steps = """
+[[steps]]
+kind = "drained_triaxial"
+until = { q_kPa = 5000 }
+"""
+    prog = write(tmp_path, programme(steps, settings="d_eps = 0.005"))
+    out = tmp_path / "out"
+    rc = main(["run", str(prog), "--out", str(out), "--no-plots"])
+    captured = capsys.readouterr()
+    assert rc == 3, captured
+    assert "plastic limit" in captured.out and len(captured.out.strip().splitlines()) == 1
+    ev = json.loads((out / "events.json").read_text())
+    assert ev["status"] == "plastic_limit"
+    assert "plastic_limit" in [e["kind"] for e in ev["events"]]
+    assert (out / "result.csv").is_file()
+
+
+# -- bad inputs: exit 2, one line naming the field, no traceback ------------------------------
+
+ISO = """
+[[steps]]
+kind = "isotropic"
+until = { p_kPa = 400 }
+"""
+
+BAD = {
+    "unknown_preset": (
+        'preset = "hicher2013"',
+        "preset",
+        "hicher2013_table1",
+    ),
+    "unknown_step_kind": (
+        programme('\n[[steps]]\nkind = "drained_triaxal"\nuntil = { q_kPa = 100 }\n'),
+        "steps.kind",
+        "did you mean 'drained_triaxial'",
+    ),
+    "misspelt_until": (
+        programme('\n[[steps]]\nkind = "drained_triaxial"\nuntill = { q_kPa = 100 }\n'),
+        "untill",
+        "did you mean 'until'",
+    ),
+    "missing_until": (
+        programme('\n[[steps]]\nkind = "drained_triaxial"\n'),
+        "until",
+        "",
+    ),
+    "phi_mu_95": (programme(ISO, material="phi_mu_deg = 95"), "phi_mu_deg", "90"),
+    "negative_e": (programme(ISO, e=-0.1), "initial.e", "-0.1"),
+    "e_above_e_max": (programme(ISO, e=0.7), "initial.e", "e_max"),
+    "nan": (programme(ISO, p="nan"), "initial.p_kPa", "finite"),
+    "lambda_zero": (programme(ISO, material="lambda_csl = 0"), "lambda_csl", "0"),
+    "m_negative": (programme(ISO, material="m = -1"), "m", "-1"),
+    "fe_target_below_current": (
+        programme('\n[[steps]]\nkind = "erosion"\nuntil = { fe = 0.05 }\n', initial="fe = 0.1"),
+        "until.fe",
+        "0.05",
+    ),
+    "unknown_settings_key": (programme(ISO, settings="stoll = 1e-4"), "settings.stoll", "stol"),
+    "unknown_top_level_table": (programme(ISO) + "\n[setings]\n", "setings", "settings"),
+    "fe_target_one": (
+        programme('\n[[steps]]\nkind = "erosion"\nuntil = { fe = 1.0 }\n'),
+        "until.fe",
+        "",
+    ),
+    "zero_p": (programme(ISO, p=0), "initial.p_kPa", "> 0"),
+    "infinite": (programme(ISO, material="m = inf"), "m", "inf"),
+    "unknown_rule": (programme(ISO, settings='rule = "bazant-oh-38"'), "rule", "bazant-oh-37"),
+}
+BAD["unknown_preset"] = (
+    programme(ISO).replace('preset = "hicher2013_table1"', 'preset = "hicher2013"'),
+    "preset",
+    "hicher2013_table1",
+)
+
+
+def _assert_one_line_error(err: str, field: str, extra: str) -> None:
+    assert "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    assert lines[0].startswith("error: "), err
+    assert field in lines[0], err
+    assert extra in lines[0], err
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_input_exits_2(case, tmp_path, capsys):
+    text, field, extra = BAD[case]
+    prog = write(tmp_path, text)
+    out = tmp_path / "out"
+    rc = main(["run", str(prog), "--out", str(out)])
+    captured = capsys.readouterr()
+    assert rc == 2, captured
+    _assert_one_line_error(captured.err, field, extra)
+    assert not (out / "result.csv").exists()  # nothing run
+
+
+def test_missing_programme_file(tmp_path, capsys):
+    rc = main(["run", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "out")])
+    assert rc == 2
+    _assert_one_line_error(capsys.readouterr().err, "nope.toml", "existing")
+
+
+def test_tension_target_mid_run_writes_partial(tmp_path, capsys):
+    steps = DRAINED_SHORT.replace("100", "300") + ISO.replace("400", "50")
+    prog = write(tmp_path, programme(steps))
+    out = tmp_path / "out"
+    rc = main(["run", str(prog), "--out", str(out), "--no-plots"])
+    captured = capsys.readouterr()
+    assert rc == 2
+    _assert_one_line_error(captured.err, "steps[1].until.p_kPa", "tension")
+    ev = json.loads((out / "events.json").read_text())  # the partial result: step 1
+    assert ev["status"] == "failed"
+    assert [e["kind"] for e in ev["events"]] == ["target"]
+    assert "1,drained_triaxial" in (out / "result.csv").read_text()
+
+
+def test_mixed_singular_constraints(tmp_path, capsys):
+    steps = """
+[[steps]]
+kind = "mixed"
+until = { time = 1.0 }
+constraints = [
+    { dsigma_11_kPa = 1.0, value = 0.0 },
+    { dsigma_11_kPa = 2.0, value = 0.0 },
+    { deps_33 = 1.0, value = 0.01 },
+    { dsigma_23_kPa = 1.0, value = 0.0 },
+    { dsigma_13_kPa = 1.0, value = 0.0 },
+    { dsigma_12_kPa = 1.0, value = 0.0 },
+]
+"""
+    prog = write(tmp_path, programme(steps))
+    rc = main(["run", str(prog), "--out", str(tmp_path / "out"), "--no-plots"])
+    assert rc == 2
+    _assert_one_line_error(capsys.readouterr().err, "steps.constraints", "singular")
+    assert not (tmp_path / "out" / "result.csv").exists()  # nothing was run
+
+
+def test_fast_backend_when_missing(tmp_path, capsys, monkeypatch):
+    import importlib
+
+    real = importlib.import_module
+
+    def fake(name, *a, **k):
+        if name == "suffusion.kernels":
+            raise ImportError("no kernels")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(importlib, "import_module", fake)
+    prog = write(tmp_path, programme(ISO))
+    rc = main(["run", str(prog), "--out", str(tmp_path / "o"), "--backend", "fast"])
+    assert rc == 2
+    _assert_one_line_error(capsys.readouterr().err, "--backend", "fast")
+
+
+def test_internal_error_is_one_line(tmp_path, capsys, monkeypatch):
+    import suffusion.driver
+
+    def boom(*a, **k):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(suffusion.driver, "run_programme", boom)
+    monkeypatch.delenv("SUFFUSION_DEBUG", raising=False)
+    prog = write(tmp_path, programme(ISO))
+    assert main(["run", str(prog), "--out", str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("internal error: RuntimeError: boom") and "Traceback" not in err
+    monkeypatch.setenv("SUFFUSION_DEBUG", "1")
+    with pytest.raises(RuntimeError):
+        main(["run", str(prog), "--out", str(tmp_path / "o")])
+
+
+def test_numerical_failure_exits_1(tmp_path, capsys, monkeypatch):
+    import suffusion.driver
+    from suffusion.result import Event
+
+    real = suffusion.driver.run_programme
+
+    def failing(programme, progress=None):
+        res = real(programme, progress=progress)
+        res.status = "failed"
+        res.add_event(Event("numerical_failure", 1, res.rows[-1], "substep failed: test"))
+        return res
+
+    monkeypatch.setattr(suffusion.driver, "run_programme", failing)
+    prog = write(tmp_path, programme(ISO))
+    out = tmp_path / "o"
+    assert main(["run", str(prog), "--out", str(out), "--no-plots"]) == 1
+    assert "numerical failure" in capsys.readouterr().err
+    assert json.loads((out / "events.json").read_text())["status"] == "failed"
+
+
+# -- through a real process: python -m suffusion -------------------------------------------
+
+
+def _subprocess(args, cwd):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT / "src") + os.pathsep + env.get("PYTHONPATH", "")
+    env.pop("SUFFUSION_DEBUG", None)
+    return subprocess.run(
+        [sys.executable, "-m", "suffusion", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
+        timeout=120,
+    )
+
+
+def test_subprocess_malformed_toml(tmp_path):
+    prog = write(tmp_path, "[material\npreset = 1\n")
+    proc = _subprocess(["run", str(prog), "--out", str(tmp_path / "out")], tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    _assert_one_line_error(proc.stderr, str(prog), "valid TOML")
+    assert not (tmp_path / "out" / "result.csv").exists()
+
+
+def test_subprocess_unwritable_out(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("a regular file\n")
+    prog = write(tmp_path, programme(ISO))
+    proc = _subprocess(["run", str(prog), "--out", str(blocker / "sub")], tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    _assert_one_line_error(proc.stderr, "--out", "can be created and written")
+
+
+def test_subprocess_unknown_step_kind(tmp_path):
+    text, field, extra = BAD["unknown_step_kind"]
+    prog = write(tmp_path, text)
+    proc = _subprocess(["run", str(prog), "--out", str(tmp_path / "out")], tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    _assert_one_line_error(proc.stderr, field, extra)
