@@ -1077,8 +1077,8 @@ PAPER: dict[str, tuple[float, str, float, str]] = {
         1.2,
         "-",
         0.03,
-        "the paper states M = 1.2 (phi = 30 deg); the large-strain ratio of a finite test "
-        "is within a few hundredths of its limit",
+        "the paper states M = 1.2 (phi = 30 deg, the continuum Mohr-Coulomb value); a "
+        "discrete rule of directions lets the ratio exceed it by ~2 % (37 directions)",
     ),
     "eta_cs_table2": (
         0.72,
@@ -1138,17 +1138,20 @@ def summary_rows(f03, f45, f78, f09, f1013, f1415, inv, m_rule) -> list[dict]:
     dense = f03["e0=0.30"]
     add(
         "M_cs_table1",
-        loose["eta_end"],
-        f"q/p' of the drained test on e0 = 0.45 at eps_a = {loose['eps_a_end'] * _PCT:.0f} %, "
-        f"{loose['eta_trend']} (dense e0 = 0.30: {dense['eta_end']:.3f}, {dense['eta_trend']}); "
-        f"Mohr-Coulomb with phi_mu = 30 deg gives {mc_eta(30):.3f}, the 37-direction rule's "
-        f"limit ratio {m_rule['T1']:.3f}",
+        m_rule["T1"],
+        f"critical-state q/p' of the model: the largest ratio at which no direction of the "
+        f"37-direction rule has T/f_n > tan(phi_mu) (at e = e_c, tan(phi_p) = tan(phi_mu)); "
+        f"drained tests tend to it slowly (e0 = 0.45: {loose['eta_end']:.3f} {loose['eta_trend']}"
+        f", e0 = 0.30: {dense['eta_end']:.3f} {dense['eta_trend']} at eps_a = "
+        f"{loose['eps_a_end'] * _PCT:.0f} %; both reach it at eps_a ~ 300 %, "
+        f"tests/test_driver.py); Mohr-Coulomb with phi = 30 deg gives {mc_eta(30):.3f}",
     )
     it = f78["intact"]
     cs = f78["at_csl"]
     add(
         "eta_cs_table2",
-        cs["eta_end"],
+        m_rule["T2"],
+        f"critical-state q/p' of the model with Table 2 (37 directions, as M_cs_table1); "
         f"q/p' at eps_a = {cs['eps_a_end'] * _PCT:.0f} % of a Table 2 drained test started on "
         f"the critical state line (sigma3 = 100 kPa, e0 = e_c = {cs['e0']:.3f}); the intact "
         f"dense specimen (e0 = 0.60) is at {it['eta_end']:.3f} ({it['eta_trend']}) when its "
