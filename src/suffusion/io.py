@@ -108,7 +108,8 @@ def _save_figure_atomic(fig, path: Path, dpi: int) -> None:
 def write_outputs(
     result: Result, out_dir: str | os.PathLike, plots: bool = True, dpi: int = 120
 ) -> list[Path]:
-    """Write ``result.csv``, ``events.json`` and (if ``plots``) the PNG charts to ``out_dir``.
+    """Write ``result.csv``, ``events.json``, on numerical failure ``reproducer.json``
+    (see ``suffusion replay``) and (if ``plots``) the PNG charts to ``out_dir``.
 
     Every file is written to a temporary name in the same folder and renamed into place.
     Returns the paths written.
@@ -121,6 +122,13 @@ def write_outputs(
     json_path = out / "events.json"
     result.to_json(json_path)
     written.append(json_path)
+    if result.failure is not None:
+        # numerical failure: the state, the increment and the settings, for `suffusion replay`
+        from .replay import write_reproducer
+
+        rep = out / "reproducer.json"
+        write_reproducer(result, rep)
+        written.append(rep)
     if plots and len(result.rows) > 0:
         from .plotting import plot_result
 
