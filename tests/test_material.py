@@ -138,7 +138,7 @@ BAD_VALUES = [
     ("e_min", 0.0, "(0, 0.6)"),
     ("e_min", 0.6, "(0, 0.6)"),
     ("kp_scaling", "linear", '"hertz" or "constant"'),
-    ("consistency", "rate", '"rate" is not implemented yet'),
+    ("consistency", "rated", 'must be "total" or "rate"'),
     ("name", 3, "string"),
 ]
 

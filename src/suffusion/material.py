@@ -21,7 +21,7 @@ __all__ = ["Material", "PRESETS", "get_preset", "KP_SCALINGS", "CONSISTENCIES"]
 #: Scaling of the plastic stiffness k_p with the normal force (see docs/model.md, (s6)).
 KP_SCALINGS = ("hertz", "constant")
 #: Consistency forms of the hardening law; only "total" is implemented.
-CONSISTENCIES = ("total",)
+CONSISTENCIES = ("total", "rate")
 
 # field -> (lo, hi, lo_open, hi_open, unit) for check_range; e_min is checked against e_max.
 _RANGES: dict[str, tuple[float | None, float | None, bool, bool, str]] = {
@@ -89,8 +89,10 @@ class Material:
     kp_scaling : {"hertz", "constant"}
         ``"hertz"``: ``k_p = k_p0 (f_n/(G_g l²))^n``, the same scaling as k_n (default);
         ``"constant"``: ``k_p = k_p0``.
-    consistency : {"total"}
-        Consistency form of the hardening law (docs/model.md); ``"rate"`` is not implemented yet.
+    consistency : {"total", "rate"}
+        Consistency form of the hardening law (docs/model.md): ``"total"`` inverts (s6) at
+        the current f_n and k_p (the default); ``"rate"`` integrates the rate form, with
+        kappa as an internal variable that does not follow f_n (reference backend only).
     name, citation, notes : str
         Name of the set, its source, and remarks (e.g. which constants the source does not give).
     """
@@ -128,9 +130,7 @@ class Material:
         if self.kp_scaling not in KP_SCALINGS:
             raise MaterialError("kp_scaling", self.kp_scaling, 'must be "hertz" or "constant"')
         if self.consistency not in CONSISTENCIES:
-            raise MaterialError(
-                "consistency", self.consistency, 'must be "total" ("rate" is not implemented yet)'
-            )
+            raise MaterialError("consistency", self.consistency, 'must be "total" or "rate"')
         for field in _TEXT_FIELDS:
             if not isinstance(getattr(self, field), str):
                 raise MaterialError(field, getattr(self, field), "must be a string")

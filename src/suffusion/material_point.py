@@ -15,6 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import model as ref
+from .errors import SettingsError
 from .material import Material
 from .rules import IntegrationRule, get_rule
 from .tensors import ISO_M, from_mandel, to_mandel
@@ -94,6 +95,14 @@ class MaterialPoint:
         if backend == "fast":
             from . import kernels
 
+            if self.constants.rate_form:
+                raise SettingsError(
+                    "settings.backend",
+                    backend,
+                    "'reference' for consistency = 'rate' (the Numba kernels implement the "
+                    "total form)",
+                )
+
             self._response = kernels.make_response(self.rule, self.constants)
             self._response_at = kernels.make_response_at(self.rule, self.constants)
             self._tangent = kernels.make_tangent(self.rule, self.constants)
@@ -158,7 +167,7 @@ class MaterialPoint:
                 return self._failed(state, out)
             ds, resp, deps, resid, it = out
             sig1 = from_mandel(sig0 + ds)
-        new_state = ref.State(sig1, state.eps + resp.deps, resp.e1, fe1, resp.slip1)
+        new_state = ref.State(sig1, state.eps + resp.deps, resp.e1, fe1, resp.slip1, resp.memory1)
         eps_scale = max(float(np.linalg.norm(new_state.eps)), eps_abs)
         err = float(np.linalg.norm(resp.deps - resp.deps_check)) / eps_scale
         factor = 0.9 * np.sqrt(stol / err) if err > 0.0 else 4.0
@@ -225,7 +234,9 @@ class MaterialPoint:
                 break
             if it >= newton_max_iter:
                 return "newton"
-            end = ref.State(from_mandel(sig0 + ds), state.eps + resp.deps, e1, fe1, resp.slip1)
+            end = ref.State(
+                from_mandel(sig0 + ds), state.eps + resp.deps, e1, fe1, resp.slip1, resp.memory1
+            )
             tan = self._tangent(end, resp.active)
             try:
                 step = -np.linalg.solve(jacobian(tan), np.concatenate([Rc, [Re]]))

@@ -47,6 +47,7 @@ class Constants(NamedTuple):
     xi_ref: float
     e_xi: float
     kp_hertz: bool  # k_p scaled like k_n (model.md) or constant
+    rate_form: bool = False  # consistency "rate" (kappa an internal variable) or "total"
 
     @classmethod
     def from_material(cls, mat) -> Constants:
@@ -66,6 +67,7 @@ class Constants(NamedTuple):
             xi_ref=mat.xi_ref,
             e_xi=mat.e_xi,
             kp_hertz=(mat.kp_scaling == "hertz"),
+            rate_form=(mat.consistency == "rate"),
         )
 
 
@@ -140,14 +142,18 @@ def hardening(slip, fn, tan_p, kp):
     return kp * tan_p * slip / (np.abs(fn) * tan_p + kp * slip)
 
 
+def hardening_measure(T, fn, tan_p):
+    """G = eta tan_p / (tan_p - eta), eta = T/f_n: (s6) solved on the yield surface (4)
+    T = f_n kappa gives Dp = (f_n / k_p) G. Only meaningful for eta < tan_p."""
+    eta = T / fn
+    return eta * tan_p / (tan_p - eta)
+
+
 def equilibrium_sliding(T, fn, tan_p, kp):
     """Inverse of (s6) on the yield surface T = f_n kappa (4): the sliding Dp at which
-    the plane is in equilibrium, Dp = eta f_n tan_p / (k_p (tan_p - eta)), eta = T/f_n.
-
-    Only meaningful for eta < tan_p (the caller checks the plastic limit first).
-    """
-    eta = T / fn
-    return T * tan_p / (kp * (tan_p - eta))
+    the plane is in equilibrium, Dp = eta f_n tan_p / (k_p (tan_p - eta)), eta = T/f_n
+    (the "total" consistency of model.md). Only meaningful for eta < tan_p."""
+    return fn / kp * hardening_measure(T, fn, tan_p)
 
 
 def dilatancy(T, fn, tan_0):
@@ -173,7 +179,9 @@ class State:
 
     sigma : (3,3) effective stress, Pa.  eps : (3,3) accumulated small strain.
     e : void ratio.  fe : eroded fraction (external variable).  slip : (N,) plastic
-    sliding Delta^p of each plane, m.
+    sliding Delta^p of each plane, m.  memory : (N,) for the "rate" consistency only, the
+    largest hardening measure G of each plane (see :func:`hardening_measure`), i.e.
+    kappa as an internal variable; None for the "total" form.
     """
 
     sigma: np.ndarray
@@ -181,6 +189,7 @@ class State:
     e: float
     fe: float
     slip: np.ndarray = field(repr=False)
+    memory: np.ndarray | None = field(default=None, repr=False)
 
     def with_(self, **kw) -> State:
         return replace(self, **kw)
@@ -198,6 +207,7 @@ class PlaneResponse(NamedTuple):
     active: np.ndarray  # planes that slid in this increment
     utilisation: float  # max over planes of eta / tan_p at the end of the increment
     iterations: int
+    memory1: np.ndarray | None = None  # "rate" consistency: the hardening memory at the end
 
 
 def _sliding_direction(fs, ft, fn, fs_end, ft_end):
@@ -271,18 +281,39 @@ def response_at_void_ratio(
     util = T1 / (fn1 * tan_p)
     if not np.max(util) < 1.0:  # (also catches NaN)
         return _fail("limit", state)
-    kp = plastic_stiffness(fn1, c)
-    slip1 = np.maximum(state.slip, equilibrium_sliding(T1, fn1, tan_p, kp))
-    d_slip = slip1 - state.slip
+    memory1 = None
+    if c.rate_form:
+        # rate form: d Dp = (f_n / k_p) dG on loading, f_n/k_p taken along the increment
+        G1 = hardening_measure(T1, fn1, tan_p)
+        dG = np.maximum(G1 - state.memory, 0.0)
+        memory1 = state.memory + dG
+        fnm = 0.5 * (f0[0] + fn1)
+        d_slip = fnm / plastic_stiffness(fnm, c) * dG
+        d_slip_check = f0[0] / plastic_stiffness(f0[0], c) * dG
+        slip1 = state.slip + d_slip
+    else:
+        slip1 = np.maximum(
+            state.slip, equilibrium_sliding(T1, fn1, tan_p, plastic_stiffness(fn1, c))
+        )
+        d_slip = d_slip_check = slip1 - state.slip
     deps = strain_from_displacements(
         _plane_displacements(f0, f1, d_slip, rule, c, "midpoint"), rule, c
     )
     deps_check = strain_from_displacements(
-        _plane_displacements(f0, f1, d_slip, rule, c, "start"), rule, c
+        _plane_displacements(f0, f1, d_slip_check, rule, c, "start"), rule, c
     )
     e_implied = (1.0 + state.e) * (1.0 - np.trace(deps)) * (1.0 - fe0) / (1.0 - fe1) - 1.0
     return PlaneResponse(
-        True, "", float(e_implied), deps, deps_check, slip1, d_slip > 0.0, float(np.max(util)), 0
+        True,
+        "",
+        float(e_implied),
+        deps,
+        deps_check,
+        slip1,
+        d_slip > 0.0,
+        float(np.max(util)),
+        0,
+        memory1,
     )
 
 
@@ -365,9 +396,11 @@ def at_yield(state: State, rule: IntegrationRule, c: Constants, rtol: float = 1e
     fn, fs, ft = contact_forces(state.sigma, contact_density(state.e, c), rule, c)
     T = shear_force(fs, ft)
     tan_p = interlocking_friction(state.e, p, c)
-    kp = plastic_stiffness(fn, c)
-    eq = equilibrium_sliding(T, fn, tan_p, kp)
     # a shear force at round-off level (isotropic stress) is no shear force
+    if c.rate_form:
+        G = hardening_measure(T, fn, tan_p)
+        return (T > 1e-12 * fn) & (state.memory > 0.0) & (G >= state.memory * (1.0 - rtol))
+    eq = equilibrium_sliding(T, fn, tan_p, plastic_stiffness(fn, c))
     return (T > 1e-12 * fn) & (state.slip > 0.0) & (eq >= state.slip * (1.0 - rtol))
 
 
@@ -409,7 +442,10 @@ def tangent(
     slip_eq = np.where(act, T * tan_p / (kp * D), 0.0)
     n_kp = c.n_exp if c.kp_hertz else 0.0
     dS_dT = tan_p**2 / (kp * D**2)
-    dS_dfn = -n_kp * slip_eq / fn - eta**2 * tan_p / (kp * D**2)
+    if c.rate_form:  # kappa does not follow f_n: only eta = T/f_n moves with f_n
+        dS_dfn = -eta * tan_p**2 / (kp * D**2)
+    else:
+        dS_dfn = -n_kp * slip_eq / fn - eta**2 * tan_p / (kp * D**2)
     dS_dtan = -T * eta / (kp * D**2)
     N = rule.normals.shape[0]
     # local frame matrices R_a = [n s t] (columns)
@@ -465,4 +501,5 @@ def initial_state(
     T = _significant_shear(shear_force(fs, ft), fn)
     tan_p = interlocking_friction(e0, p, c)
     slip = equilibrium_sliding(T, fn, tan_p, plastic_stiffness(fn, c))
-    return State(np.array(sigma, float), np.zeros((3, 3)), float(e0), float(fe0), slip)
+    memory = hardening_measure(T, fn, tan_p) if c.rate_form else None
+    return State(np.array(sigma, float), np.zeros((3, 3)), float(e0), float(fe0), slip, memory)

@@ -43,6 +43,7 @@ def reproducer_dict(result) -> dict:
             "e": st.e,
             "fe": st.fe,
             "slip_m": st.slip.tolist(),
+            "memory": None if st.memory is None else st.memory.tolist(),
         },
         "increment": {
             "P": ctrl.P.tolist(),
@@ -90,6 +91,7 @@ def replay(d: dict):
         float(s["e"]),
         float(s["fe"]),
         np.array(s["slip_m"], float),
+        None if s.get("memory") is None else np.array(s["memory"], float),
     )
     i = d["increment"]
     ctrl = StepControl(

@@ -28,8 +28,19 @@ def _explain(row: dict, data: dict) -> str:
         eta_on = 300.0 / base["onset_p_kPa"]
         eta_paper = 300.0 / (base["p_start_kPa"] - row["paper"])
         vals = {
-            k.split(" ", 2)[2]: v["du_kPa"] for k, v in inv.items() if k.startswith("q=300 e=0.55 ")
+            k.split(" ", 2)[2]: v["du_kPa"]
+            for k, v in inv.items()
+            if k.startswith("q=300 e=0.55 ") and "consistency" not in k
         }
+        rate = {
+            k.split(" ", 2)[0] + " " + k.split(" ", 2)[1]: v["du_kPa"]
+            for k, v in inv.items()
+            if k.endswith("consistency=rate")
+        }
+        base_all = {k.rsplit(" ", 1)[0]: v["du_kPa"] for k, v in inv.items() if k.endswith(" base")}
+        rate_txt = "; ".join(
+            f"{k}: {rate[k]:.1f} (total {base_all.get(k, float('nan')):.1f})" for k in sorted(rate)
+        )
         rng = (min(vals.values()), max(vals.values()))
         lines = data["fig10_13"]["lines"]
         k60 = lines["0.60"]["slope"]
@@ -45,9 +56,9 @@ def _explain(row: dict, data: dict) -> str:
             f"higher. Δu magnifies such differences (dΔu/dη = q/η² ≈ {300 / eta_on**2:.0f} kPa). "
             f"Our eroded e = 0.55 specimen becomes unstable close to the intact e0 = 0.55 line "
             f"(q/p′ = {k55:.3f}); the paper's number matches our intact e0 = 0.60 line "
-            f"({k60:.3f}). The remaining open point is the consistency form of the hardening law: "
-            f"docs/model.md notes that the rate form moves these numbers by 20–60 kPa; it is not "
-            f"implemented, so this is a hypothesis, not a finding. No constant was tuned."
+            f"({k60:.3f}). The consistency form of the hardening law (model.md's switch) moves "
+            f"Δu by a few kPa only, not the 20–60 kPa docs/model.md states: with "
+            f'consistency = "rate", Δu = {rate_txt} kPa. No constant was tuned.'
         )
     if q == "phi_eroded_table2_deg":
         cs = f78["at_csl"]

@@ -964,8 +964,9 @@ def fig14_15_programmes(backend: str | None = None) -> dict[str, dict]:
 
 def investigation_programmes(backend: str | None = None) -> dict[str, dict]:
     """Variants of the Fig 14-15 tests on the points the paper leaves open: the
-    integration rule, the output increments, the substep tolerance, and whether the
-    erosion stage ends at the void ratio or at the paper's eroded fraction."""
+    integration rule, the consistency form of the hardening law (model.md's "rate"
+    switch), the output increments, the substep tolerance, and whether the erosion stage
+    ends at the void ratio or at the paper's eroded fraction."""
     out = {}
     for q in (300, 400):
         for e in (0.45, 0.55):
@@ -975,6 +976,10 @@ def investigation_programmes(backend: str | None = None) -> dict[str, dict]:
                 out[f"{tag} rule={rule}"] = _eroded_cq(
                     q, {"e": e}, _STOP_AT_INSTAB, backend, rule=rule
                 )
+            # the "rate" consistency switch of model.md (reference backend only)
+            pr = _eroded_cq(q, {"e": e}, _STOP_AT_INSTAB, "reference")
+            pr["material"]["consistency"] = "rate"
+            out[f"{tag} consistency=rate"] = pr
     tag = "q=300 e=0.55"
     out[f"{tag} d_p=1kPa d_fe=0.0005"] = _eroded_cq(
         300, {"e": 0.55}, _STOP_AT_INSTAB, backend, d_p_kPa=1.0, d_fe=0.0005
