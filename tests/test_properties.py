@@ -131,3 +131,92 @@ def test_second_order_work_events_independent_of_sampling(inc, e_target):
     assert (a is None) == (b is None)
     if a is not None:
         assert abs(a - b) < 0.2
+
+
+# -- the loader never crashes with anything but its own error type ---------------------------
+
+_scalars = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**6), 10**6),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=12),
+)
+_values = st.recursive(
+    _scalars,
+    lambda children: st.one_of(
+        st.lists(children, max_size=4), st.dictionaries(st.text(max_size=10), children, max_size=4)
+    ),
+    max_leaves=12,
+)
+_keys = st.sampled_from(
+    [
+        "material",
+        "initial",
+        "settings",
+        "steps",
+        "kind",
+        "until",
+        "preset",
+        "e",
+        "p_kPa",
+        "q_kPa",
+        "fe",
+        "event",
+        "phi_mu_deg",
+        "stol",
+        "rule",
+        "constraints",
+        "value",
+        "direction",
+    ]
+)
+
+
+@st.composite
+def near_programmes(draw):
+    """Valid programmes with one random part replaced, and random dictionaries."""
+    base = {
+        "material": {"preset": "hicher2013_table1"},
+        "initial": {"p_kPa": 300, "e": 0.3},
+        "steps": [{"kind": "drained_triaxial", "until": {"q_kPa": 100}}],
+    }
+    path = draw(st.lists(_keys, min_size=1, max_size=3))
+    node = base
+    for k in path[:-1]:
+        nxt = node.get(k) if isinstance(node, dict) else None
+        if isinstance(nxt, list) and nxt:
+            nxt = nxt[0]
+        if not isinstance(nxt, dict):
+            break
+        node = nxt
+    node[path[-1]] = draw(_values)
+    return base
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)
+@given(st.one_of(near_programmes(), st.dictionaries(_keys, _values, max_size=5)))
+def test_loader_raises_only_its_own_errors(d):
+    try:
+        prog = sf.Programme.from_dict(d)
+    except sf.InputError as exc:
+        assert "\n" not in str(exc)
+        return
+    assert isinstance(prog, sf.Programme)
+
+
+@settings(max_examples=100, deadline=None, derandomize=True)
+@given(st.text(max_size=200))
+def test_toml_text_raises_only_its_own_errors(text):
+    import tempfile
+    from pathlib import Path
+
+    from suffusion.io import load_programme
+
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "p.toml"
+        p.write_text(text, encoding="utf-8")
+        try:
+            load_programme(p)
+        except sf.InputError:
+            pass

@@ -264,6 +264,11 @@ def run_programme(
             result.finalise(mp)
             exc.partial_result = result  # the rows and events of the steps before this one
             raise
+        except FloatingPointError as exc:
+            # a non-finite number reached a row: never write it; a numerical failure
+            last = result.rows[-1] if result.rows else row
+            result.add_event(Event("numerical_failure", i_step, last, f"non-finite output: {exc}"))
+            status = (state, last, "failed")
         state, row, outcome = status
         result.diagnostics.append(dict(integ.stats, step=i_step, kind=step.kind, outcome=outcome))
         integ.stats = {
