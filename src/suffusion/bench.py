@@ -515,20 +515,25 @@ t1 = time.perf_counter()
 import numba
 t2 = time.perf_counter()
 import suffusion, suffusion.io, suffusion.kernels
+import sys, dataclasses
+prog = suffusion.load_programme(sys.argv[1])
+prog = dataclasses.replace(prog, settings=dataclasses.replace(prog.settings, backend="fast"))
 t3 = time.perf_counter()
-from suffusion.rules import get_rule
-suffusion.kernels.warmup(get_rule("bazant-oh-37"))
+suffusion.run(prog)
 t4 = time.perf_counter()
+suffusion.run(prog)
+t5 = time.perf_counter()
 print(json.dumps({"import_numpy_s": t1 - t0, "import_numba_s": t2 - t1,
-                  "import_suffusion_s": t3 - t2, "kernel_cache_load_s": t4 - t3}))
+                  "import_suffusion_s": t3 - t2, "first_run_s": t4 - t3,
+                  "second_run_s": t5 - t4, "kernel_cache_load_s": (t4 - t3) - (t5 - t4)}))
 """
 
 
-def _startup_breakdown(env) -> dict:
-    """Where a warm start of the fast backend goes (same, warm, Numba cache dir)."""
-    proc = subprocess.run(
-        [sys.executable, "-c", _BREAKDOWN], capture_output=True, text=True, env=env, check=False
-    )
+def _startup_breakdown(env, prog) -> dict:
+    """Where a warm start of the fast backend goes (same, warm, Numba cache dir): the
+    imports, the first run in the process (loading the cached kernels) and a second run."""
+    cmd = [sys.executable, "-c", _BREAKDOWN, str(prog)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
     if proc.returncode != 0:
         return {}
     return {f"warm_{k}": v for k, v in json.loads(proc.stdout.strip().splitlines()[-1]).items()}
@@ -549,7 +554,7 @@ def measure_startup() -> dict:
                         cmd += ["--backend", backend]
                     times.append(_time_subprocess(cmd, env=env))
             if backend == "fast":
-                out.update(_startup_breakdown(env))
+                out.update(_startup_breakdown(env, prog))
         out[f"cold_run{label}_s"] = times[0]
         out[f"warm_run{label}_s"] = times[1]
     with tempfile.TemporaryDirectory(prefix="suffusion-bench-cache-") as cache:
@@ -735,8 +740,10 @@ def print_table(res: dict, stream=None) -> None:
         w(
             f"  warm start, fast backend: import numpy {_fmt(res['warm_import_numpy_s'], ' s')}, "
             f"numba {_fmt(res['warm_import_numba_s'], ' s')}, suffusion "
-            f"{_fmt(res['warm_import_suffusion_s'], ' s')}, loading the cached kernels "
-            f"{_fmt(res['warm_kernel_cache_load_s'], ' s')}\n"
+            f"{_fmt(res['warm_import_suffusion_s'], ' s')}; first run in the process "
+            f"{_fmt(res['warm_first_run_s'], ' s')}, second "
+            f"{_fmt(res['warm_second_run_s'], ' s')} (difference: loading the cached "
+            f"kernels {_fmt(res['warm_kernel_cache_load_s'], ' s')})\n"
         )
     w(
         f"FLOP per tangent ~ {res['flop_per_tangent']}: "
