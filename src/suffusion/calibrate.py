@@ -1156,6 +1156,14 @@ def calibrate(
     rnorm = math.sqrt(sum(d["norm"] ** 2 for d in per_test.values()))
     for msg in warn:
         _warnings.warn(msg, CalibrationWarning, stacklevel=2)
+    # the fitted set is a new parameter set: say so in its name, citation and notes
+    fitted = ", ".join(f"{n} = {v:.6g}" for n, v in zip(names, values, strict=True))
+    mat = mat.replace(
+        name=f"calibrated_{mat.name}",
+        citation=f"Fitted by suffusion calibrate to {', '.join(t.name for t in tests)}; "
+        f"the other constants from {mat.name}: {mat.citation}",
+        notes=f"Fitted: {fitted} (residual norm {rnorm:.4g}). {mat.notes}",
+    )
     return CalibrationResult(
         material=mat,
         names=names,
