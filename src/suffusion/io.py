@@ -17,7 +17,7 @@ from pathlib import Path
 
 from .errors import InputError, ProgrammeError
 from .programme import Programme
-from .result import Result
+from .result import Result, atomic_write
 
 __all__ = ["load_programme", "prepare_out_dir", "write_outputs", "OUT_ALLOWED"]
 
@@ -92,17 +92,7 @@ def prepare_out_dir(path: str | os.PathLike) -> Path:
 def _save_figure_atomic(fig, path: Path, dpi: int) -> None:
     from .plotting import save_figure
 
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
-    try:
-        save_figure(fig, tmp, dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    atomic_write(path, lambda tmp: save_figure(fig, tmp, dpi=dpi), suffix=".png")
 
 
 def write_outputs(

@@ -148,14 +148,15 @@ def _fmt(v) -> str:
     return format(float(v), ".12g")
 
 
-def atomic_write_text(path: Path | str, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename, so that an
-    interrupted run never leaves a half-written file that looks whole."""
+def atomic_write(path: Path | str, write, suffix: str = ".tmp") -> None:
+    """Write ``path`` atomically: ``write(tmp)`` fills a temporary file in the same folder,
+    which is then renamed into place, so that an interrupted run never leaves a
+    half-written file that looks whole (the temporary file is removed on failure)."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -163,6 +164,16 @@ def atomic_write_text(path: Path | str, text: str) -> None:
         except OSError:
             pass
         raise
+
+
+def atomic_write_text(path: Path | str, text: str) -> None:
+    """:func:`atomic_write` of a UTF-8 text with Unix line ends."""
+
+    def write(tmp):
+        with open(tmp, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+
+    atomic_write(path, write)
 
 
 class Result:
