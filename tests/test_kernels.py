@@ -244,3 +244,209 @@ def test_strain_increment_fast_vs_reference():
 
 def test_warmup_runs():
     kernels.warmup()
+
+
+# -- the compiled increment (kernels.make_integrate) against MaterialPoint.integrate ------
+
+INTEGRATE_PROGRAMMES = {
+    "drained_dense_20pc": {
+        "material": MATERIAL,
+        "initial": {"p_kPa": 300, "e": 0.3},
+        "steps": [{"kind": "drained_triaxial", "until": {"eps_a": 0.2}}],
+    },
+    "undrained": {
+        "material": MATERIAL,
+        "initial": {"p_kPa": 300, "e": 0.4},
+        "steps": [{"kind": "undrained_triaxial", "until": {"eps_a": 0.05}}],
+    },
+    "erosion": PROGRAMMES["erosion"],
+    "constant_q": PROGRAMMES["constant_q"],
+    "mixed": {
+        "material": MATERIAL,
+        "initial": {"p_kPa": 300, "e": 0.35},
+        "steps": [
+            {
+                "kind": "mixed",
+                # constant p', equal lateral stresses, axial strain rate, no shear
+                "constraints": [
+                    {"dsigma_11_kPa": 1.0, "dsigma_22_kPa": -1.0, "value": 0.0},
+                    {"dsigma_11_kPa": 1.0, "dsigma_22_kPa": 1.0, "dsigma_33_kPa": 1.0, "value": 0},
+                    {"deps_33": 1.0, "deps_11": 0.1, "value": 0.03},
+                    {"dsigma_23_kPa": 1.0, "value": 0.0},
+                    {"dsigma_13_kPa": 1.0, "value": 0.0},
+                    {"dsigma_12_kPa": 1.0, "value": 0.0},
+                ],
+                "until": {"time": 1.0},
+                "increment": 0.05,
+            }
+        ],
+    },
+    "table2": {
+        "material": {"preset": "hicher2013_table2_dem"},
+        "initial": {"p_kPa": 100, "e": 0.6},
+        "steps": [
+            {"kind": "drained_triaxial", "until": {"eps_a": 0.1}},
+            {"kind": "erosion", "until": {"fe": 0.05}},
+        ],
+    },
+}
+
+
+class _IncrementRecorder(MaterialPoint):
+    """A reference material point that records every increment the driver issues, with
+    the reference outcome."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.calls = []
+
+    def integrate_safe(self, state, inc, *args):
+        out = super().integrate_safe(state, inc, *args)
+        self.calls.append((state, inc, args, out))
+        return out
+
+
+@functools.cache
+def recorded_increments(name):
+    prog = sf.Programme.from_dict(
+        dict(INTEGRATE_PROGRAMMES[name], settings={"backend": "reference"})
+    )
+    mp = _IncrementRecorder(prog.material, prog.settings.rule, "reference")
+    result = sf.run(prog, mp=mp)
+    return mp, result
+
+
+def check_outcome(a, b):
+    assert (a.status, a.reason, a.iterations) == (b.status, b.reason, b.iterations)
+    if a.status == "failed":
+        return 0.0
+    assert b.tangent is None and b.state.memory is None
+    r = max(
+        rel(a.state.sigma, b.state.sigma),
+        rel(a.state.eps, b.state.eps),
+        rel(a.state.e, b.state.e),
+        rel(a.state.fe, b.state.fe),
+        rel(a.state.slip, b.state.slip),
+        rel(a.dsigma, b.dsigma),
+        rel(a.deps, b.deps),
+        rel(a.step_factor, b.step_factor),
+        rel(a.utilisation, b.utilisation),
+    )
+    assert r <= RTOL
+    # the error estimate of a tiny leftover substep is round-off (1e-17): a floor of 1e-6
+    assert abs(a.error - b.error) <= RTOL * max(a.error, 1e-6)
+    # the Newton residual is round-off sized at convergence (1e-13 .. 1e-11, depending on
+    # the order of the sums): compare it absolutely, to the Newton tolerance
+    assert abs(a.residual - b.residual) <= 1e-10
+    return r
+
+
+@pytest.mark.parametrize("name", list(INTEGRATE_PROGRAMMES))
+def test_integrate_fast_vs_reference(name):
+    mp, result = recorded_increments(name)
+    fast = kernels.make_integrate(mp.rule, mp.constants)
+    assert len(mp.calls) > 20
+    statuses = set()
+    worst = 0.0
+    for state, inc, args, a in mp.calls:
+        b = fast(state, inc, *args)
+        worst = max(worst, check_outcome(a, b))
+        statuses.add((a.status, a.reason))
+    assert ("ok", "") in statuses
+    if name == "constant_q":
+        assert any(e.kind == "instability" for e in result.events)
+
+
+def test_integrate_failure_reasons_fast_vs_reference():
+    """Increments past the limits: the same failure reason on both paths."""
+    rule, c, _, _ = setup()
+    mat = get_preset("hicher2013_table1")
+    ref_mp = MaterialPoint(mat, rule, "reference")
+    fast = kernels.make_integrate(rule, c)
+    st = ref.initial_state(np.diag([200e3, 200e3, 400e3]), 0.35, 0.0, rule, c)
+    incs = [
+        sf.Increment.stress(np.diag([-300e3, -300e3, -300e3])),  # tension
+        sf.Increment.stress(np.diag([-150e3, -150e3, 1600e3])),  # limit
+        sf.Increment.strain(np.diag([0.0, 0.0, 0.2])),  # far past the peak
+        sf.Increment.strain(np.diag([-1e-4, -1e-4, 2e-4]), dfe=0.001),
+        sf.Increment.stress(np.diag([0.0, 0.0, 1e3]), dfe=0.002),
+    ]
+    seen = set()
+    for inc in incs:
+        a = ref_mp.integrate_safe(st, inc)
+        b = fast(st, inc)
+        check_outcome(a, b)
+        seen.add(a.reason)
+    assert {"tension", "limit"} <= seen
+
+
+# -- the compiled substep loop (kernels.make_substepper) against driver._Integrator -------
+
+
+def _python_loop_mp(prog):
+    """A fast material point that the driver integrates with its Python substep loop
+    (the loop only goes compiled for backend == "fast")."""
+    mp = MaterialPoint(prog.material, prog.settings.rule, "fast")
+    mp.backend = "fast-python-loop"
+    return mp
+
+
+@pytest.mark.parametrize("name", ["drained_dense_20pc", "undrained", "constant_q", "table2"])
+def test_substepper_vs_python_loop(name, monkeypatch):
+    """Every output increment (and every partial one of the event and target location):
+    the same records, reason, new h and statistics as the Python loop."""
+    from suffusion import driver
+
+    calls = []
+    original = driver._Integrator.integrate
+
+    def recording(self, state, ctrl, dt):
+        h0, stats0 = self.h, dict(self.stats)
+        out = original(self, state, ctrl, dt)
+        delta = {k: self.stats[k] - stats0[k] for k in ("substeps", "rejected", "iterations")}
+        calls.append((state, ctrl, dt, h0, self.s, out, self.h, delta, dict(self.stats)))
+        return out
+
+    monkeypatch.setattr(driver._Integrator, "integrate", recording)
+    prog = sf.Programme.from_dict(dict(INTEGRATE_PROGRAMMES[name], settings={"backend": "fast"}))
+    mp = _python_loop_mp(prog)
+    sf.run(prog, mp=mp)
+    substep = kernels.make_substepper(mp.rule, mp.constants)
+    assert len(calls) > 20
+    for state, ctrl, dt, h0, settings, (st_a, rec_a, fail_a), h_a, delta_a, _ in calls:
+        st_b, rec_b, fail_b, h_b, delta_b = substep(state, ctrl, dt, h0, settings)
+        assert fail_a == fail_b
+        assert len(rec_a) == len(rec_b)
+        assert {k: delta_b[k] for k in delta_a} == delta_a
+        assert rel(h_a, h_b) <= RTOL
+        for ra, rb in zip(rec_a, rec_b, strict=True):
+            assert rel(ra[:2], rb[:2]) <= RTOL
+            assert rb[2] == pytest.approx(ra[2], rel=RTOL, abs=1e-20)  # d2W
+            assert rb[3] == pytest.approx(ra[3], rel=RTOL, abs=1e-12)  # d2W_norm
+            for sa, sb in ((ra[4], rb[4]), (ra[5], rb[5])):
+                assert rel(sa.sigma, sb.sigma) <= RTOL and rel(sa.slip, sb.slip) <= RTOL
+                assert rel(sa.eps, sb.eps) <= RTOL and rel(sa.e, sb.e) <= RTOL
+                assert sa.fe == pytest.approx(sb.fe, rel=RTOL, abs=1e-15)
+        assert rec_b[0][4] is state if rec_b else st_b is state
+        for k in range(len(rec_b) - 1):
+            assert rec_b[k][5] is rec_b[k + 1][4]
+        assert rel(st_a.sigma, st_b.sigma) <= RTOL and rel(st_a.e, st_b.e) <= RTOL
+
+
+@pytest.mark.parametrize("name", list(INTEGRATE_PROGRAMMES))
+def test_more_programmes_fast_vs_reference(name):
+    """Whole programmes, the compiled substep loop against the reference. Columns that are
+    zero up to round-off (eps_v of an undrained test) are compared absolutely."""
+    _, a = recorded_increments(name)
+    prog = sf.Programme.from_dict(dict(INTEGRATE_PROGRAMMES[name], settings={"backend": "fast"}))
+    b = sf.run(prog)
+    assert a.status == b.status
+    assert [e.kind for e in a.events] == [e.kind for e in b.events]
+    assert len(a.rows) == len(b.rows)
+    for col in a.columns:
+        x = np.asarray(a[col])
+        if x.dtype.kind in "fi":
+            if np.abs(x).max() < 1e-10:
+                assert np.abs(x - np.asarray(b[col], float)).max() <= 1e-14, col
+            else:
+                assert rel(x, b[col]) <= PROG_RTOL, col

@@ -173,6 +173,19 @@ class _Integrator:
         Returns (state, substep_records, failure_reason); substep_records is a list of
         (t_start, t_end, d2W, d2W_norm, state_start) with t in fractions of the increment.
         """
+        if self.mp.backend == "fast":
+            # fast backend: this whole loop in one compiled call (kernels.make_substepper,
+            # the same algorithm step by step); it returns the new h and the stats added
+            if getattr(self, "_substep", None) is None:
+                from . import kernels
+
+                self._substep = kernels.make_substepper(self.mp.rule, self.mp.constants)
+            state, records, fail, self.h, d = self._substep(state, ctrl, dt, self.h, self.s)
+            for key in ("substeps", "rejected", "iterations"):
+                self.stats[key] += d[key]
+            self.stats["max_residual"] = max(self.stats["max_residual"], d["max_residual"])
+            self.stats["min_h"] = min(self.stats["min_h"], d["min_h"])
+            return state, records, fail
         s = self.s
         t_done = 0.0
         h = min(self.h, 1.0)

@@ -33,7 +33,9 @@ from .rules import IntegrationRule
 
 __all__ = [
     "REASONS",
+    "make_integrate",
     "make_response",
+    "make_substepper",
     "make_response_at",
     "make_tangent",
     "pack_constants",
@@ -41,8 +43,14 @@ __all__ = [
 ]
 
 #: reason code -> reason string (0 is success)
-REASONS = ("", "tension", "limit", "csl", "feedback", "newton", "singular")
-OK, TENSION, LIMIT, CSL, FEEDBACK, NEWTON, SINGULAR = range(7)
+REASONS = ("", "tension", "limit", "csl", "feedback", "newton", "singular", "nonfinite")
+OK, TENSION, LIMIT, CSL, FEEDBACK, NEWTON, SINGULAR, NONFINITE = range(8)
+#: failure codes of the substep loop (after those of REASONS) -> reason string
+LOOP_REASONS = REASONS + ("substeps", "tolerance")
+SUBSTEPS, TOLERANCE = 8, 9
+#: status code -> status string of an Outcome
+STATUSES = ("ok", "unreliable", "failed")
+ST_OK, ST_UNRELIABLE, ST_FAILED = range(3)
 
 # indices of the constants vector (order of model.Constants)
 C_E_REF = 0
@@ -695,6 +703,541 @@ def tangent_kernel(normals, s, t, w, c, sigma, e, fe, slip, has_active, active_i
 
 
 # ----------------------------------------------------------------------------------------
+# One increment of the material point (MaterialPoint.integrate, Newton loop included)
+# ----------------------------------------------------------------------------------------
+
+
+@_jit
+def to_mandel3(a, out):
+    """Symmetric 3x3 -> Mandel 6-vector, as ``tensors.to_mandel`` (a[i, j] * w)."""
+    for k in range(6):
+        out[k] = a[_MI[k], _MJ[k]] * _MW[k]
+
+
+@_jit
+def from_mandel3(v, out):
+    """Mandel 6-vector -> symmetric 3x3, as ``tensors.from_mandel`` (v / w)."""
+    for k in range(6):
+        x = v[k] / _MW[k]
+        out[_MI[k], _MJ[k]] = x
+        out[_MJ[k], _MI[k]] = x
+
+
+@_jit
+def norm_flat(a):
+    """Euclidean (Frobenius) norm, summed in index order (``np.linalg.norm``)."""
+    acc = 0.0
+    for x in a.flat:
+        acc += x * x
+    return math.sqrt(acc)
+
+
+@_jit
+def all_finite(a):
+    for x in a.flat:
+        if not math.isfinite(x):
+            return False
+    return True
+
+
+@_jit
+def gauss_solve(A, b, x):
+    """Solve A x = b (n x n) by Gaussian elimination with partial pivoting (the first
+    largest |pivot| of the column, as LAPACK's getrf). A and b are not modified.
+    Returns False for an exactly zero pivot (LAPACK's "singular matrix")."""
+    n = A.shape[0]
+    M = A.copy()
+    y = b.copy()
+    for k in range(n):
+        piv = k
+        big = abs(M[k, k])
+        for i in range(k + 1, n):
+            v = abs(M[i, k])
+            if v > big:
+                big = v
+                piv = i
+        if M[piv, k] == 0.0:
+            return False
+        if piv != k:
+            for j in range(n):
+                tmp = M[k, j]
+                M[k, j] = M[piv, j]
+                M[piv, j] = tmp
+            tmp = y[k]
+            y[k] = y[piv]
+            y[piv] = tmp
+        for i in range(k + 1, n):
+            f = M[i, k] / M[k, k]
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    M[i, j] -= f * M[k, j]
+                y[i] -= f * y[k]
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for j in range(i + 1, n):
+            acc -= M[i, j] * x[j]
+        x[i] = acc / M[i, i]
+    return True
+
+
+@_jit
+def _mixed_jacobian(P, Q, A, a_e, k, J):
+    """The 7x7 Jacobian of ``MaterialPoint._solve_mixed`` (constraints; e1 - e(eps))."""
+    for i in range(6):
+        for j in range(6):
+            acc = 0.0
+            for m in range(6):
+                acc += Q[i, m] * A[m, j]
+            J[i, j] = P[i, j] + acc
+        acc = 0.0
+        for m in range(6):
+            acc += Q[i, m] * a_e[m]
+        J[i, 6] = acc
+    for j in range(6):
+        J[6, j] = k * (A[0, j] + A[1, j] + A[2, j])
+    J[6, 6] = 1.0 + k * (a_e[0] + a_e[1] + a_e[2])
+
+
+@_jit
+def _constraint_residual(P, Q, r, ds, deps, p0, Rc):
+    """``material_point.constraint_residual``; also fills Rc = P ds + Q deps - r."""
+    s_sig = norm_flat(ds) + 1e-9 * p0
+    s_eps = norm_flat(deps) + 1e-15
+    out = -np.inf
+    for i in range(6):
+        a = 0.0
+        b = 0.0
+        sp = 0.0
+        sq = 0.0
+        for j in range(6):
+            a += P[i, j] * ds[j]
+            b += Q[i, j] * deps[j]
+            sp += abs(P[i, j])
+            sq += abs(Q[i, j])
+        Rc[i] = (a + b) - r[i]
+        v = abs(Rc[i]) / (sp * s_sig + sq * s_eps + abs(r[i]))
+        if not v <= out:
+            out = v
+    return out
+
+
+@_jit
+def integrate_kernel(
+    normals,
+    s,
+    t,
+    w,
+    c,
+    sigma0,
+    eps0,
+    e0,
+    fe0,
+    slip0,
+    P,
+    Q,
+    r,
+    dfe,
+    stol,
+    eps_abs,
+    newton_tol,
+    newton_max_iter,
+    e_tol,
+    e_max_iter,
+    newton_accept,
+):
+    """``MaterialPoint.integrate_safe`` of one increment ``P d sigma + Q d eps = r``,
+    ``d fe = dfe``, step by step as the Python path (the initial tangent; stress-driven:
+    P solve and the secant response; otherwise the joint 7x7 Newton on (d sigma, e1) of
+    ``_solve_mixed`` with its best / stalled logic and damping of a failed trial), the
+    same error estimate and step factor. Where the Python path would raise a
+    floating-point error (under ``integrate_safe``'s errstate) or produce a non-finite
+    state, the reason is NONFINITE (checked explicitly).
+
+    Returns (status, reason, sigma1, eps1, e1, slip1, err, factor, iterations, residual,
+    dsigma_M, deps_M, utilisation); on failure only status and reason are meaningful.
+    """
+    N = normals.shape[0]
+    fe1 = fe0 + dfe
+    sig0 = np.empty(6)
+    to_mandel3(sigma0, sig0)
+    p0 = max((sigma0[0, 0] + sigma0[1, 1] + sigma0[2, 2]) / 3.0, 1.0)
+    z6 = np.zeros(6)
+    z33 = np.zeros((3, 3))
+    zN = np.zeros(N)
+    C0, cfe0, _fb0, A0, ae0 = tangent_kernel(
+        normals, s, t, w, c, sigma0, e0, fe0, slip0, False, np.zeros(N, dtype=np.bool_)
+    )
+    if not all_finite(A0):
+        return ST_FAILED, SINGULAR, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+    stress_driven = True
+    for q in Q.flat:
+        if q != 0.0:
+            stress_driven = False
+            break
+    it = 0
+    resid = 0.0
+    sig1 = np.empty((3, 3))
+    ds = np.empty(6)
+    depsM = np.empty(6)
+    if stress_driven:
+        if not gauss_solve(P, r, ds) or not all_finite(ds):
+            return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+        if not (all_finite(C0) and all_finite(cfe0)):
+            return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+        tr_pred = 0.0
+        for I in range(3):
+            acc = 0.0
+            for J in range(6):
+                acc += C0[I, J] * ds[J]
+            tr_pred += acc + cfe0[I] * dfe
+        e_guess = (1.0 + e0) * (1.0 - tr_pred) * (1.0 - fe0) / (1.0 - fe1) - 1.0
+        if not math.isfinite(e_guess):
+            return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+        v = sig0 + ds
+        from_mandel3(v, sig1)
+        why, e1, deps, deps_chk, slip1, _act, util, _it = response_kernel(
+            normals,
+            s,
+            t,
+            w,
+            c,
+            sigma0,
+            e0,
+            fe0,
+            slip0,
+            sig1,
+            fe1,
+            True,
+            e_guess,
+            e_tol,
+            e_max_iter,
+        )
+        if why != OK:
+            return ST_FAILED, why, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+        to_mandel3(deps, depsM)
+    else:
+        k = (1.0 + e0) * (1.0 - fe0) / (1.0 - fe1)
+        J = np.empty((7, 7))
+        rhs = np.empty(7)
+        x = np.empty(7)
+        if not (all_finite(ae0) and math.isfinite(k)):
+            return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+        _mixed_jacobian(P, Q, A0, ae0, k, J)
+        for i in range(6):
+            rhs[i] = r[i]
+        rhs[6] = k - 1.0 - e0
+        if not gauss_solve(J, rhs, x):
+            return ST_FAILED, SINGULAR, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+        for i in range(7):
+            if math.isnan(x[i]):  # LAPACK's invalid -> LinAlgError
+                return ST_FAILED, SINGULAR, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+        ds_it = x[:6].copy()
+        e_it = e0 + x[6]
+        has_best = False
+        best_resid = np.inf
+        best_ds = ds_it
+        best_e = e_it
+        best_deps = z33
+        best_chk = z33
+        best_slip = zN
+        best_util = 1.0
+        best_depsM = z6
+        stalled = 0
+        have_step = False
+        step = np.zeros(7)
+        Rc = np.empty(6)
+        dM = np.empty(6)
+        sig_it = np.empty((3, 3))
+        while True:
+            from_mandel3(sig0 + ds_it, sig_it)
+            why, e_impl, deps, deps_chk, slip1, act, util = response_at_kernel(
+                normals, s, t, w, c, sigma0, e0, fe0, slip0, sig_it, e_it, fe1
+            )
+            if why != OK:
+                # the trial went past a limit of the planes: damp the last correction
+                if not have_step or it >= newton_max_iter:
+                    return ST_FAILED, why, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+                for i in range(7):
+                    step[i] = 0.5 * step[i]  # back off half of the last correction
+                ds_it = ds_it - step[:6]
+                e_it = e_it - step[6]
+                it += 1
+                continue
+            to_mandel3(deps, dM)
+            cres = _constraint_residual(P, Q, r, ds_it, dM, p0, Rc)
+            Re = e_it - e_impl
+            er = abs(Re) / (1.0 + e_it)
+            res_it = er if er > cres else cres
+            if not math.isfinite(res_it):
+                return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+            if not has_best or res_it < 0.1 * best_resid:
+                stalled = 0
+            else:
+                stalled += 1
+            if not has_best or res_it < best_resid:
+                has_best = True
+                best_resid = res_it
+                best_ds = ds_it.copy()
+                best_e = e_it
+                best_deps = deps
+                best_chk = deps_chk
+                best_slip = slip1
+                best_util = util
+                best_depsM = dM.copy()
+            if res_it <= newton_tol:
+                break
+            if (stalled >= 4 or it >= newton_max_iter) and best_resid <= newton_accept:
+                break
+            if it >= newton_max_iter:
+                return ST_FAILED, NEWTON, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+            _C, _cfe, _fb, A1, ae1 = tangent_kernel(
+                normals, s, t, w, c, sig_it, e_it, fe1, slip1, True, act
+            )
+            if not (all_finite(A1) and all_finite(ae1)):
+                return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+            _mixed_jacobian(P, Q, A1, ae1, k, J)
+            for i in range(6):
+                rhs[i] = Rc[i]
+            rhs[6] = Re
+            if not gauss_solve(J, rhs, x):
+                return ST_FAILED, SINGULAR, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+            for i in range(7):
+                if math.isnan(x[i]):
+                    return (
+                        ST_FAILED,
+                        SINGULAR,
+                        z33,
+                        z33,
+                        e0,
+                        zN,
+                        np.inf,
+                        0.25,
+                        0,
+                        np.inf,
+                        z6,
+                        z6,
+                        1.0,
+                    )
+            for i in range(7):
+                step[i] = -x[i]
+            have_step = True
+            if not all_finite(step):
+                return ST_FAILED, NEWTON, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+            ds_it = ds_it + step[:6]
+            e_it = e_it + step[6]
+            it += 1
+        resid = best_resid
+        ds = best_ds
+        e1 = best_e
+        deps = best_deps
+        deps_chk = best_chk
+        slip1 = best_slip
+        util = best_util
+        depsM = best_depsM
+        from_mandel3(sig0 + ds, sig1)
+    eps1 = eps0 + deps
+    eps_scale = max(norm_flat(eps1), eps_abs)
+    err = norm_flat(deps - deps_chk) / eps_scale
+    factor = 0.9 * math.sqrt(stol / err) if err > 0.0 else 4.0
+    factor = min(4.0, max(0.1, factor))
+    status = ST_OK if err <= stol else ST_UNRELIABLE
+    # integrate_safe: a non-finite end state is a failure
+    if not (all_finite(sig1) and all_finite(eps1) and math.isfinite(e1) and all_finite(slip1)):
+        return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+    return status, OK, sig1, eps1, e1, slip1, err, factor, it, resid, ds, depsM, util
+
+
+# ----------------------------------------------------------------------------------------
+# The substep loop of one output increment (driver._Integrator.integrate)
+# ----------------------------------------------------------------------------------------
+
+
+@_jit
+def _grow(a, n):
+    """A copy of ``a`` with room for n rows along the first axis."""
+    shape = (n,) + a.shape[1:]
+    b = np.empty(shape, dtype=a.dtype)
+    b[: a.shape[0]] = a
+    return b
+
+
+@_jit
+def _matvec_add(P, x, Q, y, out):
+    """out = P x + Q y (6x6 matrices, 6-vectors), summed in index order."""
+    for i in range(6):
+        a = 0.0
+        b = 0.0
+        for j in range(6):
+            a += P[i, j] * x[j]
+            b += Q[i, j] * y[j]
+        out[i] = a + b
+
+
+@_jit
+def substep_kernel(
+    normals,
+    s,
+    t,
+    w,
+    c,
+    sigma0,
+    eps0,
+    e0,
+    fe0,
+    slip0,
+    P,
+    Q,
+    r,
+    dfe_dt,
+    dt,
+    h0,
+    stol,
+    eps_abs,
+    newton_tol,
+    newton_max_iter,
+    e_tol,
+    e_max_iter,
+    newton_accept,
+    max_substeps,
+    h_min,
+):
+    """``driver._Integrator.integrate``: one output increment of size dt in substeps.
+
+    The totals aimed at carry the residual a substep leaves to the next (goal0); a
+    substep is rejected when it failed or is unreliable above h_min, and h is resized by
+    the step factor (0.25 after a failure); the loop fails below h_min or after
+    max_substeps trials. The integrate_safe of each substep is :func:`integrate_kernel`,
+    with an exception of its arithmetic (a division by zero) taken as NONFINITE.
+
+    Returns (fail, n, t_a, t_b, d2W, d2W_norm, sigma, eps, e, fe, slip, h_next,
+    rejected, iterations, max_residual, min_h): fail a code of LOOP_REASONS (0: done),
+    n accepted substeps, row k of the arrays the substep k and its end state.
+    """
+    N = normals.shape[0]
+    cap = 16
+    t_a = np.empty(cap)
+    t_b = np.empty(cap)
+    d2w_a = np.empty(cap)
+    nrm_a = np.empty(cap)
+    sig_a = np.empty((cap, 3, 3))
+    eps_a = np.empty((cap, 3, 3))
+    e_a = np.empty(cap)
+    fe_a = np.empty(cap)
+    slip_a = np.empty((cap, N))
+    sig = sigma0.copy()
+    eps = eps0.copy()
+    e = e0
+    fe = fe0
+    slip = slip0.copy()
+    sM = np.empty(6)
+    eM = np.empty(6)
+    goal0 = np.empty(6)
+    cur = np.empty(6)
+    rhs = np.empty(6)
+    to_mandel3(sig, sM)
+    to_mandel3(eps, eM)
+    _matvec_add(P, sM, Q, eM, goal0)
+    t_done = 0.0
+    h = min(h0, 1.0)
+    h_keep = h0
+    n_sub = 0
+    n = 0
+    rejected = 0
+    iterations = 0
+    max_resid = 0.0
+    min_h = 1.0
+    while t_done < 1.0 - 1e-14:
+        h = min(h, 1.0 - t_done)
+        if n_sub >= max_substeps:
+            return (SUBSTEPS, n, t_a, t_b, d2w_a, nrm_a, sig_a, eps_a, e_a, fe_a, slip_a,
+                    h_keep, rejected, iterations, max_resid, min_h)  # fmt: skip
+        to_mandel3(sig, sM)
+        to_mandel3(eps, eM)
+        _matvec_add(P, sM, Q, eM, cur)
+        for i in range(6):
+            rhs[i] = (goal0[i] + r[i] * dt * (t_done + h)) - cur[i]
+        dfe = dfe_dt * dt * h
+        try:
+            (status, why, sig1, eps1, e1, slip1, err, factor, it, resid, ds, deps, util) = (
+                integrate_kernel(
+                    normals,
+                    s,
+                    t,
+                    w,
+                    c,
+                    sig,
+                    eps,
+                    e,
+                    fe,
+                    slip,
+                    P,
+                    Q,
+                    rhs,
+                    dfe,
+                    stol,
+                    eps_abs,
+                    newton_tol,
+                    newton_max_iter,
+                    e_tol,
+                    e_max_iter,
+                    newton_accept,
+                )
+            )
+        except Exception:  # integrate_safe: floating-point trouble is a failure
+            status, why, factor = ST_FAILED, NONFINITE, 0.25
+            it, resid, ds, deps = 0, np.inf, np.zeros(6), np.zeros(6)
+            sig1, eps1, e1, slip1 = sig, eps, e, slip
+        n_sub += 1
+        if status == ST_FAILED or (status == ST_UNRELIABLE and h > h_min):
+            rejected += 1
+            h *= factor if status == ST_UNRELIABLE else 0.25
+            if h < h_min:
+                min_h = min(min_h, h)
+                code = why if status == ST_FAILED else TOLERANCE
+                return (code, n, t_a, t_b, d2w_a, nrm_a, sig_a, eps_a, e_a, fe_a, slip_a,
+                        h_keep, rejected, iterations, max_resid, min_h)  # fmt: skip
+            continue
+        d2w = 0.0
+        for i in range(6):
+            d2w += ds[i] * deps[i]
+        nrm = norm_flat(ds) * norm_flat(deps)
+        if n >= cap:
+            cap *= 2
+            t_a, t_b, d2w_a, nrm_a = (
+                _grow(t_a, cap),
+                _grow(t_b, cap),
+                _grow(d2w_a, cap),
+                _grow(nrm_a, cap),
+            )
+            sig_a, eps_a, slip_a = _grow(sig_a, cap), _grow(eps_a, cap), _grow(slip_a, cap)
+            e_a, fe_a = _grow(e_a, cap), _grow(fe_a, cap)
+        t_a[n] = t_done
+        t_b[n] = t_done + h
+        d2w_a[n] = d2w
+        nrm_a[n] = d2w / nrm if nrm > 0 else 0.0
+        fe = fe + dfe
+        sig = sig1
+        eps = eps1
+        e = e1
+        slip = slip1
+        sig_a[n] = sig
+        eps_a[n] = eps
+        e_a[n] = e
+        fe_a[n] = fe
+        slip_a[n] = slip
+        n += 1
+        t_done += h
+        iterations += it
+        max_resid = max(max_resid, resid)
+        min_h = min(min_h, h)
+        h_keep = h
+        h *= factor
+    h_keep = min(max(h, h_min), 1.0)
+    return (0, n, t_a, t_b, d2w_a, nrm_a, sig_a, eps_a, e_a, fe_a, slip_a,
+            h_keep, rejected, iterations, max_resid, min_h)  # fmt: skip
+
+
+# ----------------------------------------------------------------------------------------
 # Python wrappers: pack, call, unpack
 # ----------------------------------------------------------------------------------------
 
@@ -792,6 +1335,122 @@ def make_tangent(rule: IntegrationRule, constants: ref.Constants):
     return tangent
 
 
+def make_integrate(rule: IntegrationRule, constants: ref.Constants):
+    """``(state, inc, stol, eps_abs, newton_tol, newton_max_iter, e_tol, e_max_iter,
+    newton_accept) -> material_point.Outcome``, the same as ``MaterialPoint.integrate``
+    (with ``integrate_safe``'s non-finite checks: reason "nonfinite") in one compiled
+    call of :func:`integrate_kernel`."""
+    from .material_point import Outcome
+
+    n, s, t, w = _rule_arrays(rule)
+    c = pack_constants(constants)
+
+    def integrate(
+        state,
+        inc,
+        stol=1e-4,
+        eps_abs=1e-6,
+        newton_tol=1e-10,
+        newton_max_iter=30,
+        e_tol=1e-13,
+        e_max_iter=60,
+        newton_accept=1e-6,
+    ):
+        fe1 = state.fe + inc.dfe
+        (status, why, sig1, eps1, e1, slip1, err, factor, it, resid, ds, deps, util) = (
+            integrate_kernel(
+                n,
+                s,
+                t,
+                w,
+                c,
+                _f64(state.sigma),
+                _f64(state.eps),
+                float(state.e),
+                float(state.fe),
+                _f64(state.slip),
+                _f64(inc.P),
+                _f64(inc.Q),
+                _f64(inc.r),
+                float(inc.dfe),
+                float(stol),
+                float(eps_abs),
+                float(newton_tol),
+                int(newton_max_iter),
+                float(e_tol),
+                int(e_max_iter),
+                float(newton_accept),
+            )
+        )
+        if status == ST_FAILED:
+            z = np.zeros(6)
+            return Outcome(state, None, "failed", REASONS[why], np.inf, 0.25, 0, np.inf, z, z, 1.0)
+        new_state = ref.State(sig1, eps1, e1, fe1, slip1, None)
+        return Outcome(
+            new_state, None, STATUSES[status], "", err, factor, it, resid, ds, deps, util
+        )
+
+    return integrate
+
+
+def make_substepper(rule: IntegrationRule, constants: ref.Constants):
+    """``(state, ctrl, dt, h0, settings) -> (new_state, records, fail_reason, h_next,
+    stats_delta)``: ``driver._Integrator.integrate`` of one output increment in one
+    compiled call of :func:`substep_kernel`. ``records`` are (t_a, t_b, d2W, d2W_norm,
+    state_a, state_b) of each accepted substep (state_a of the first is ``state``
+    itself, state_b of one the state_a of the next); ``h_next`` the integrator's new h;
+    ``stats_delta`` the substeps, rejected, iterations, max_residual and min_h of this
+    call (the last two to merge by max / min)."""
+    n, s, t, w = _rule_arrays(rule)
+    c = pack_constants(constants)
+
+    def substep(state, ctrl, dt, h0, st):
+        out = substep_kernel(
+            n,
+            s,
+            t,
+            w,
+            c,
+            _f64(state.sigma),
+            _f64(state.eps),
+            float(state.e),
+            float(state.fe),
+            _f64(state.slip),
+            _f64(ctrl.P),
+            _f64(ctrl.Q),
+            _f64(ctrl.r),
+            float(ctrl.dfe_dt),
+            float(dt),
+            float(h0),
+            float(st.stol),
+            float(st.eps_abs),
+            float(st.newton_tol),
+            int(st.newton_max_iter),
+            float(st.e_tol),
+            int(st.e_max_iter),
+            float(st.newton_accept),
+            int(st.max_substeps),
+            float(st.h_min),
+        )
+        (fail, k, t_a, t_b, d2w, nrm, sig, eps, e, fe, slip, h_next, rej, its, mres, mh) = out
+        records = []
+        prev = state
+        for i in range(k):
+            cur = ref.State(sig[i], eps[i], float(e[i]), float(fe[i]), slip[i], None)
+            records.append((float(t_a[i]), float(t_b[i]), float(d2w[i]), float(nrm[i]), prev, cur))
+            prev = cur
+        stats = {
+            "substeps": int(k),
+            "rejected": int(rej),
+            "iterations": int(its),
+            "max_residual": float(mres),
+            "min_h": float(mh),
+        }
+        return prev, records, LOOP_REASONS[fail], float(h_next), stats
+
+    return substep
+
+
 def make_utilisation(rule: IntegrationRule, constants: ref.Constants):
     """``state -> (N,)`` the same as ``model.plane_utilisation(state, rule, constants)``."""
     n, s, t, _w = _rule_arrays(rule)
@@ -819,3 +1478,15 @@ def warmup(rule: IntegrationRule | None = None) -> None:
     make_response(rule, c)(st, sigma * 1.001, 0.001, 0.35, 1e-12, 60)
     make_utilisation(rule, c)(st)
     make_response_at(rule, c)(st, sigma * 1.001, 0.35, 0.0)
+    from .material_point import Increment
+
+    integ = make_integrate(rule, c)
+    integ(st, Increment.stress(sigma * 0.001))
+    integ(st, Increment.strain(np.diag([-1e-5, -1e-5, 1e-4])))
+    from types import SimpleNamespace
+
+    from .programme import Settings
+
+    P = np.diag([1.0, 1.0, 0.0, 1.0, 1.0, 1.0])
+    ctrl = SimpleNamespace(P=P, Q=np.eye(6) - P, r=np.eye(6)[2], dfe_dt=0.0)
+    make_substepper(rule, c)(st, ctrl, 1e-4, 1.0, Settings())

@@ -106,6 +106,11 @@ class MaterialPoint:
             self._response = kernels.make_response(self.rule, self.constants)
             self._response_at = kernels.make_response_at(self.rule, self.constants)
             self._tangent = kernels.make_tangent(self.rule, self.constants)
+            # the whole increment (Newton loop included) in one compiled call: an instance
+            # attribute shadowing the method (integrate_safe calls it)
+            self.integrate = kernels.make_integrate(self.rule, self.constants)
+            util = kernels.make_utilisation(self.rule, self.constants)
+            self._utilisation = lambda st: util(st)
         else:
             rule_, c = self.rule, self.constants
             self._response = lambda s, sig, fe, eg, tol, it: ref.stress_increment_response(
@@ -115,13 +120,15 @@ class MaterialPoint:
                 s, sig, e1, fe, rule_, c
             )
             self._tangent = lambda s, act: ref.tangent(s, rule_, c, act)
+            self._utilisation = lambda st: ref.plane_utilisation(st, rule_, c)
 
     # -- state construction ------------------------------------------------------------
     def initial_state(self, sigma: np.ndarray, e0: float, fe0: float = 0.0) -> ref.State:
         return ref.initial_state(sigma, e0, fe0, self.rule, self.constants)
 
     def utilisation(self, state: ref.State) -> float:
-        return float(np.max(ref.plane_utilisation(state, self.rule, self.constants)))
+        """Largest eta / tan(phi_p) over the planes: 1 is the plastic limit."""
+        return float(np.max(self._utilisation(state)))
 
     def tangent(self, state: ref.State, active=None) -> ref.Tangent:
         return self._tangent(state, active)
@@ -214,8 +221,8 @@ class MaterialPoint:
                 # the trial went past a limit of the planes: damp the last correction
                 if step is None or it >= newton_max_iter:
                     return resp.reason
-                step = 0.5 * step
-                ds, e1 = ds + step[:6], e1 + step[6]
+                step = 0.5 * step  # back off half of the last correction
+                ds, e1 = ds - step[:6], e1 - step[6]
                 it += 1
                 continue
             deps = to_mandel(resp.deps)
