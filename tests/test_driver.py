@@ -324,3 +324,21 @@ def test_numerical_failure_is_a_result_with_a_reproducer():
     assert replay(d)[0] == "newton"
     d["settings"]["newton_max_iter"] = 30  # the reproducer is a real increment
     assert replay(d)[0] == ""
+
+
+def test_undrained_peak_of_loose_sand_is_an_instability_not_a_plastic_limit():
+    """Loose undrained (e0 = 0.5): q peaks with the planes well inside their limit (static
+    liquefaction): an instability event; the plastic limit comes only later, with the
+    planes at their limit."""
+    prog = programme(
+        [{"kind": "undrained_triaxial", "until": {"event": "plastic_limit", "eps_a": 0.3}}],
+        e0=0.5,
+    )
+    r = sf.run(prog)
+    (inst,) = r.events_of("instability")
+    q = r["q_kPa"]
+    assert inst.state["eps_a"] == pytest.approx(r["eps_a"][int(np.argmax(q))], abs=0.003)
+    assert inst.state["utilisation"] < 0.95
+    for ev in r.events_of("plastic_limit"):
+        assert ev.state["utilisation"] >= 0.98
+        assert ev.state["eps_a"] > inst.state["eps_a"] + 0.002

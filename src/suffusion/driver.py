@@ -489,8 +489,15 @@ def _run_step(step, i_step, state, row, mp, integ, result, u0, progress, n_steps
                 best = (val, state, row)
             if first_rate is None:
                 first_rate = rate
-            elif first_rate > 0 and rate <= s.limit_modulus_ratio * first_rate:
-                ev_row = best[2]
+            elif (
+                first_rate > 0
+                and rate <= s.limit_modulus_ratio * first_rate
+                and row["utilisation"] >= s.limit_utilisation
+            ):
+                # the stress stopped progressing with the planes at their limit (a peak of
+                # a loose undrained test, with planes well inside it, is an instability, not
+                # a plastic limit): the limit is the best state reached, if it was at the limit
+                ev_row = best[2] if best[2]["utilisation"] >= s.limit_utilisation else row
                 result.add_event(
                     Event(
                         "plastic_limit",

@@ -275,8 +275,10 @@ class Settings:
         stress-driven step has reached its plastic limit (or the run fails).
     max_substeps : per output increment.
     target_rtol : how closely a target that is not the driving variable is hit.
-    limit_modulus_ratio : a strain-driven step heading for a stress target has reached its
-        plastic limit when its rate of progress falls below this fraction of its initial rate.
+    limit_modulus_ratio, limit_utilisation : a strain-driven step heading for a stress
+        target has reached its plastic limit when its rate of progress falls below
+        limit_modulus_ratio of its initial rate while the most loaded plane is within
+        limit_utilisation of its limit (eta / tan(phi_p)).
     eps_cap : cap on |eps_a| and |eps_v| (a safety stop).
     max_increments : default per-step cap on output increments.
     d_eps, d_p_kPa, d_fe, d_time : default output increments per driving variable.
@@ -295,6 +297,7 @@ class Settings:
     max_substeps: int = 100000
     target_rtol: float = 1e-7
     limit_modulus_ratio: float = 1e-3
+    limit_utilisation: float = 0.98
     eps_cap: float = 0.5
     max_increments: int = 20000
     d_eps: float = 0.002
@@ -311,6 +314,7 @@ class Settings:
         "h_min",
         "target_rtol",
         "limit_modulus_ratio",
+        "limit_utilisation",
         "eps_cap",
         "d_eps",
         "d_p_kPa",
@@ -334,6 +338,8 @@ class Settings:
             raise SettingsError("settings.stol", self.stol, "in (0, 1)")
         if self.h_min >= 1.0:
             raise SettingsError("settings.h_min", self.h_min, "in (0, 1)")
+        if self.limit_utilisation > 1.0:
+            raise SettingsError("settings.limit_utilisation", self.limit_utilisation, "in (0, 1]")
         if self.backend not in ("reference", "fast"):
             raise SettingsError("settings.backend", self.backend, "'reference' or 'fast'")
         if not isinstance(self.rule, str):
