@@ -155,6 +155,14 @@ def run_all(
             if progress:
                 progress(i, n)
     else:
+        if any(p.get("settings", {}).get("backend") == "fast" for p in unique.values()):
+            # compile (or load) the kernels once here: the forked workers inherit them,
+            # rather than each compiling its own copy on a first run
+            from .. import kernels
+
+            if progress:
+                print("loading the Numba kernels (compiled on a first run, ~30 s)", file=sys.stderr)
+            kernels.warmup()
         with ProcessPoolExecutor(max_workers=workers) as ex:
             futs = {ex.submit(run_one, p): k for k, p in unique.items()}
             for i, f in enumerate(as_completed(futs), 1):
