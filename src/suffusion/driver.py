@@ -159,6 +159,10 @@ class _Integrator:
         self.mp = mp
         self.s = settings
         self.h = 1.0  # last substep size (fraction of an output increment)
+        self.reset_stats()
+
+    def reset_stats(self) -> None:
+        """Start the per-step diagnostics afresh."""
         self.stats = {
             "substeps": 0,
             "rejected": 0,
@@ -259,7 +263,6 @@ def run_programme(
     sigma0 = np.diag([sr, sr, sa]) * KPA
     state = mp.initial_state(sigma0, programme.initial.e, programme.initial.fe)
     result = Result(programme)
-    u0 = {"base_p": 0.0, "base_q": 0.0}
     if mp.utilisation(state) >= 1.0:
         raise ProgrammeError(
             "initial",
@@ -272,7 +275,7 @@ def run_programme(
     n_steps = len(programme.steps)
     for i_step, step in enumerate(programme.steps, start=1):
         try:
-            status = _run_step(step, i_step, state, row, mp, integ, result, u0, progress, n_steps)
+            status = _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps)
         except ProgrammeError as exc:
             result.finalise(mp)
             exc.partial_result = result  # the rows and events of the steps before this one
@@ -284,13 +287,7 @@ def run_programme(
             status = (state, last, "failed")
         state, row, outcome = status
         result.diagnostics.append(dict(integ.stats, step=i_step, kind=step.kind, outcome=outcome))
-        integ.stats = {
-            "substeps": 0,
-            "rejected": 0,
-            "iterations": 0,
-            "max_residual": 0.0,
-            "min_h": 1.0,
-        }
+        integ.reset_stats()
         if outcome not in ("target", "event"):
             result.status = {"plastic_limit": "plastic_limit", "cap": "cap_hit"}.get(
                 outcome, "failed"
@@ -313,7 +310,7 @@ def _u_of(step: Step, sig, base_p, base_q) -> float:
     return 0.0
 
 
-def _run_step(step, i_step, state, row, mp, integ, result, u0, progress, n_steps):
+def _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps):
     s = integ.s
     ctrl = step_control(step, row, s)
     tq0 = triaxial_quantities(state.sigma, state.eps)
