@@ -4,6 +4,11 @@
 pool of worker processes and returns the results in input order. Each programme is
 integrated exactly as it would be alone (no state is shared), so the output does not
 depend on the number of workers: the same bytes for 1 and for all cores.
+
+``run_batch_fast(programmes, threads=N)`` (:mod:`suffusion.batch_fast`) integrates
+programmes of the kinds isotropic, constant_q, drained_triaxial and erosion in one
+compiled parallel call and returns compact arrays (status, end and event states per
+step) instead of full results; it rejects other programmes with a ProgrammeError.
 """
 
 from __future__ import annotations
@@ -31,6 +36,15 @@ def _run_one(prog: Programme) -> Result:
 
 def default_workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1)
+
+
+def run_batch_fast(programmes: Sequence[Programme] | Iterable[Programme], threads=None):
+    """The compiled batch path, :func:`suffusion.batch_fast.run_batch_compact`: compact
+    per-programme arrays (a ``BatchResult``), not ``Result`` objects. Raises
+    ProgrammeError for a programme it does not support (then use :func:`run_batch`)."""
+    from .batch_fast import run_batch_compact
+
+    return run_batch_compact(programmes, threads=threads)
 
 
 def run_batch(

@@ -429,9 +429,73 @@ def _batch_child(n: int, workers: int, seed: int) -> dict:
     }
 
 
-def _run_batch_subprocess(n: int, workers: int, seed: int) -> dict:
+def _batch_child_compact(n: int, threads: int, seed: int) -> dict:
+    """Runs in a fresh interpreter: one compiled batch (batch_fast), its time and memory."""
+    from .batch_fast import run_batch_compact
+
+    progs = erosion_programmes(n, seed)
+    run_batch_compact(progs[:2], threads=threads)  # load the compiled kernels from the cache
+    rss0 = _rss_now_kb()
+    t0 = time.perf_counter()
+    res = run_batch_compact(progs, threads=threads)
+    dt = time.perf_counter() - t0
+    rss1 = _rss_now_kb()
+    return {
+        "n": n,
+        "workers": threads,
+        "seconds": dt,
+        "statuses": res.status_counts(),
+        "substeps": int(res.n_substeps.sum()),
+        "result_bytes": res.nbytes,
+        "rss_before_kb": rss0,
+        "rss_after_kb": rss1,
+        "maxrss_self_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+    }
+
+
+def measure_batch_compact(n: int, seed: int) -> dict:
+    """The compiled batch path (suffusion.batch_fast.run_batch_compact), 1 thread and
+    all cores, each in a fresh subprocess (its ru_maxrss is the whole batch's peak)."""
+    from .batch import default_workers
+
+    w_all = default_workers()
+    one = _run_batch_subprocess(n, 1, seed, compact=True)
+    allc = _run_batch_subprocess(n, w_all, seed, compact=True) if w_all > 1 else one
+    mb = 1.0 / 1024.0
+    out = {
+        "batch_path": "compact (suffusion.batch_fast.run_batch_compact)",
+        "batch_compact_n_tests": n,
+        "batch_seconds_1": one["seconds"],
+        "batch_seconds_all": allc["seconds"],
+        "batch_tests_per_s_1": n / one["seconds"],
+        "batch_tests_per_s_all": n / allc["seconds"],
+        "batch_parallel_efficiency": one["seconds"] / (allc["seconds"] * w_all),
+        "batch_statuses": one["statuses"],
+        "batch_substeps_per_test": one["substeps"] / n,
+        "batch_us_per_substep_1": one["seconds"] / one["substeps"] * 1e6,
+        "batch_result_bytes_per_test": one["result_bytes"] / n,
+        "batch_projected_10000_s_1": N_FULL * one["seconds"] / n,
+        "batch_projected_10000_s_all": N_FULL * allc["seconds"] / n,
+        "batch_peak_rss_1_mb": one["maxrss_self_kb"] * mb,
+        "batch_peak_rss_all_mb": allc["maxrss_self_kb"] * mb,
+    }
+    out["batch_peak_rss_mb"] = max(out["batch_peak_rss_1_mb"], out["batch_peak_rss_all_mb"])
+    grow_kb = max(0.0, (allc["rss_after_kb"] - allc["rss_before_kb"]) / n)
+    out["batch_rss_growth_per_test_kb"] = grow_kb
+    out["batch_peak_rss_projected_10000_mb"] = out["batch_peak_rss_mb"] + (
+        (N_FULL - n) * grow_kb * mb if n < N_FULL else 0.0
+    )
+    out["batch_peak_rss_note"] = (
+        "compact path: one process, numba threads; ru_maxrss RUSAGE_SELF of the batch "
+        "process (fresh subprocess); the 10 000 projection adds (10 000 - N) x the "
+        "resident growth per test (/proc statm)."
+    )
+    return out
+
+
+def _run_batch_subprocess(n: int, workers: int, seed: int, compact: bool = False) -> dict:
     cmd = [sys.executable, "-m", "suffusion.bench", "--_batch-child", str(n), str(workers)]
-    cmd += ["--seed", str(seed)]
+    cmd += ["--seed", str(seed)] + (["--_compact"] if compact else [])
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"batch subprocess failed: {proc.stderr.strip()[-2000:]}")
@@ -712,6 +776,11 @@ def print_table(res: dict, stream=None) -> None:
         f"statuses {res['batch_statuses']}\n"
     )
     w(
+        f"  compiled batch path (batch_fast, N = {res.get('batch_compact_n_tests', n)}); "
+        f"the Python driver per programme: {_fmt(res.get('batch_tests_per_s_1_python'))} "
+        f"tests/s on 1 worker, {_fmt(res.get('batch_tests_per_s_all_python'))} on all\n"
+    )
+    w(
         f"  1 worker : {_fmt(res['batch_tests_per_s_1'])} tests/s "
         f"({_fmt(res['batch_seconds_1'])} s) -> 10 000 tests in "
         f"{_fmt(res['batch_projected_10000_s_1'])} s (projected)\n"
@@ -798,6 +867,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--smoke", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--_batch-child", nargs=2, type=int, metavar=("N", "W"), help=argparse.SUPPRESS)
+    ap.add_argument("--_compact", action="store_true", help=argparse.SUPPRESS)
     return ap
 
 
@@ -824,7 +894,17 @@ def run_bench(
     res["warmup_in_process_s"] = time.perf_counter() - t0
     res.update(measure_kernels(repeats, nf, nr))
     res.update(measure_triaxial(rf, rr))
-    res.update(measure_batch(n, seed))
+    # the Python driver per programme in a process pool (kept measurable: *_python keys)
+    py = measure_batch(n, seed)
+    res.update(py)
+    for k in ("batch_tests_per_s_1", "batch_tests_per_s_all", "batch_seconds_1",
+              "batch_seconds_all", "batch_projected_10000_s_1", "batch_projected_10000_s_all",
+              "batch_parallel_efficiency", "batch_peak_rss_mb",
+              "batch_peak_rss_projected_10000_mb", "batch_substeps_per_test"):  # fmt: skip
+        res[k + "_python"] = py[k]
+    res["batch_tests_per_s_all_python"] = py["batch_tests_per_s_all"]
+    # the headline batch keys: the compiled batch path (batch_fast), N_compact tests
+    res.update(measure_batch_compact(max(n, 5 * n if not smoke else n), seed))
     res["reproduce_s"] = None if (quick or smoke) else measure_reproduce()["reproduce_s"]
     if smoke:
         for k in ("cold_run_s", "warm_run_s", "cold_run_default_s", "warm_run_default_s"):
@@ -867,7 +947,8 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args._batch_child is not None:
         n, w = args._batch_child
-        print(json.dumps(_batch_child(n, w, args.seed)))
+        child = _batch_child_compact if args._compact else _batch_child
+        print(json.dumps(child(n, w, args.seed)))
         return 0
     if args.batch_n is not None and args.batch_n < 1:
         print("suffusion bench: --batch-n must be >= 1", file=sys.stderr)
