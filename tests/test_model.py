@@ -169,3 +169,20 @@ def test_void_ratio_kinematics_erosion_without_deformation():
     assert 0 < eps_v < 5e-3
     assert r.e1 == pytest.approx((1.3 * (1 - eps_v)) / 0.9 - 1, rel=1e-12)
     assert r.e1 < s23
+
+
+def test_contract_returns_the_tangent_of_the_new_state():
+    """integrate_with_tangent: the compliance at the new state predicts the next small
+    loading increment (finite-element use), for both backends."""
+    st = sheared_state()
+    for backend in ("reference", "fast"):
+        mp = MaterialPoint(MAT, RULE, backend)
+        out = mp.integrate_with_tangent(st, Increment.strain(np.diag([-1e-5, -1e-5, 5e-5])))
+        assert out.status in ("ok", "unreliable") and out.tangent is not None
+        D = np.linalg.inv(out.tangent.C)  # tangent stiffness
+        de = np.diag([-1e-7, -1e-7, 5e-7])
+        nxt = mp.integrate(out.state, Increment.strain(de))
+        pred = D @ to_mandel(de)
+        # first order in the increment (5e-7 here, a small fraction of the last one): measured
+        # 3e-5; an inconsistent tangent (wrong active set, missing couplings) is off by > 1e-2
+        assert np.linalg.norm(nxt.dsigma - pred) < 1e-3 * np.linalg.norm(nxt.dsigma)

@@ -256,6 +256,17 @@ class MaterialPoint:
         resid, ds, resp, deps, _ = best
         return ds, resp, deps, resid, it
 
+    def integrate_with_tangent(self, state: ref.State, inc: Increment, *args) -> Outcome:
+        """:meth:`integrate_safe`, and the tangent at the new state with the planes that slid
+        in the increment taken as loading (``Outcome.tangent``: ``C`` is the compliance
+        d eps_M = C d sigma_M + c_fe d fe; its inverse the stiffness). This is the call for
+        a finite-element code; the driver skips the tangent to save time."""
+        out = self.integrate_safe(state, inc, *args)
+        if out.status == "failed":
+            return out
+        act = ref.at_yield(out.state, self.rule, self.constants)
+        return out._replace(tangent=self.tangent(out.state, act))
+
     def integrate_safe(self, state: ref.State, inc: Increment, *args) -> Outcome:
         """:meth:`integrate`, with any floating-point trouble (overflow, a singular
         matrix, a non-finite number) turned into a failed outcome, never an exception."""
