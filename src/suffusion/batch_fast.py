@@ -90,6 +90,22 @@ NI = 3
 _pjit = numba.njit(cache=True, nogil=True)
 
 
+@_pjit
+def _substep_start(kr, sig, eps, e, fe, slip, out, pr_sig, pr_eps, pr_slip):
+    """Copy the start state of substep ``kr`` of an output increment (the increment's start
+    state for kr = 0, else the end state of substep kr - 1 in the substep kernel's output
+    ``out``) into pr_sig, pr_eps, pr_slip; return its (e, fe)."""
+    if kr == 0:
+        pr_sig[:, :] = sig
+        pr_eps[:, :] = eps
+        pr_slip[:] = slip
+        return e, fe
+    pr_sig[:, :] = out[6][kr - 1]
+    pr_eps[:, :] = out[7][kr - 1]
+    pr_slip[:] = out[10][kr - 1]
+    return out[8][kr - 1], out[9][kr - 1]
+
+
 # ----------------------------------------------------------------------------------------
 # Compiled per-point driver
 # ----------------------------------------------------------------------------------------
@@ -373,36 +389,18 @@ def _run_point(
                             pr_ta = ra
                             pr_tb = rb
                             pr_nrm = nrm
-                            if kr == 0:
-                                pr_sig[:, :] = sig
-                                pr_eps[:, :] = eps
-                                pr_e = e
-                                pr_fe = fe
-                                pr_slip[:] = slip
-                            else:
-                                pr_sig[:, :] = out[6][kr - 1]
-                                pr_eps[:, :] = out[7][kr - 1]
-                                pr_e = out[8][kr - 1]
-                                pr_fe = out[9][kr - 1]
-                                pr_slip[:] = out[10][kr - 1]
+                            pr_e, pr_fe = _substep_start(
+                                kr, sig, eps, e, fe, slip, out, pr_sig, pr_eps, pr_slip
+                            )
                         onset = True
                         break
                     pr_has = True
                     pr_ta = ra
                     pr_tb = rb
                     pr_nrm = nrm
-                    if kr == 0:
-                        pr_sig[:, :] = sig
-                        pr_eps[:, :] = eps
-                        pr_e = e
-                        pr_fe = fe
-                        pr_slip[:] = slip
-                    else:
-                        pr_sig[:, :] = out[6][kr - 1]
-                        pr_eps[:, :] = out[7][kr - 1]
-                        pr_e = out[8][kr - 1]
-                        pr_fe = out[9][kr - 1]
-                        pr_slip[:] = out[10][kr - 1]
+                    pr_e, pr_fe = _substep_start(
+                        kr, sig, eps, e, fe, slip, out, pr_sig, pr_eps, pr_slip
+                    )
                 if onset:
                     # the base record is now in pr_*
                     osig, oeps, oe, ofe, oslip = (
