@@ -215,3 +215,20 @@ def test_main_bad_input_exit_2(tmp_path, capsys, text, args, match):
     assert code == 2
     assert len(err.splitlines()) == 1 and match in err
     assert not (tmp_path / "out").exists()
+
+
+def test_recovery_three_parameters_two_pressures_drained_and_undrained():
+    """phi_mu, m and e_ref together, from drained tests at two confining stresses (so that
+    the critical state line is pinned) and a dilative-then-contractive undrained test: each
+    recovered within 3 standard errors and close in absolute terms."""
+    tests = [
+        _synthetic("drained_triaxial", 0.35, 100.0, 1),
+        _synthetic("drained_triaxial", 0.40, 300.0, 2),
+        _synthetic("undrained_triaxial", 0.44, 100.0, 3),
+    ]
+    names = ["phi_mu_deg", "m", "e_ref"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CalibrationWarning)
+        res = calibrate(tests, names, backend="fast", **FAST | {"max_nfev": 8})
+    _check_recovery(res, names)
+    assert not [w for w in res.warnings if "identifiable" in w]
