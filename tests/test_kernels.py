@@ -412,7 +412,7 @@ def test_substepper_vs_python_loop(name, monkeypatch):
     mp = _python_loop_mp(prog)
     sf.run(prog, mp=mp)
     substep = kernels.make_substepper(mp.rule, mp.constants)
-    assert len(calls) > 20
+    assert len(calls) > 10  # output increments plus the partial ones of the locations
     for state, ctrl, dt, h0, settings, (st_a, rec_a, fail_a), h_a, delta_a, _ in calls:
         st_b, rec_b, fail_b, h_b, delta_b = substep(state, ctrl, dt, h0, settings)
         assert fail_a == fail_b

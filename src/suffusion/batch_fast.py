@@ -427,7 +427,7 @@ def _run_point(
                             r,
                             dfe_dt,
                             tau_on - pr_ta,
-                            h,
+                            1.0,
                             fs,
                             ints,
                         )
@@ -477,36 +477,30 @@ def _run_point(
             if hit >= 0:
                 key = targ_key[i, hit]
                 target = until_val[i, key]
-                a = 0.0
-                fa = row_prev[key] - target
-                b = 1.0
-                ob = _advance(
-                    normals,
-                    s,
-                    t,
-                    w,
-                    c,
-                    psig,
-                    peps,
-                    pe,
-                    pfe,
-                    pslip,
-                    P,
-                    Q,
-                    r,
-                    dfe_dt,
-                    dt,
-                    h,
-                    fs,
-                    ints,
-                )
-                n_sub += ob[1]
-                if ob[0] == 0:
-                    bsig, beps, be, bfe, bslip = _end_of(ob, psig, peps, pe, pfe, pslip)
-                else:
-                    bsig, beps, be, bfe, bslip = psig, peps, pe, pfe, pslip
+                # driver._locate: regula falsi inside the first substep whose end is past
+                # the target (the last one at the latest), from that substep's start
+                kx = nrec - 1
+                for kr in range(nrec):
+                    _row(out[6][kr], out[7][kr], out[8][kr], out[9][kr], base_p, is_cq, row_b)
+                    if _sign(row_b[key] - target) != start_sign[hit]:
+                        kx = kr
+                        break
+                xsig = np.empty((3, 3))
+                xeps = np.empty((3, 3))
+                xslip = np.empty(slip.shape[0])
+                xe, xfe = _substep_start(kx, psig, peps, pe, pfe, pslip, out, xsig, xeps, xslip)
+                _row(xsig, xeps, xe, xfe, base_p, is_cq, row_b)
+                fa = row_b[key] - target
+                bsig = out[6][kx].copy()
+                beps = out[7][kx].copy()
+                be = out[8][kx]
+                bfe = out[9][kx]
+                bslip = out[10][kx].copy()
                 _row(bsig, beps, be, bfe, base_p, is_cq, row_b)
                 fb = row_b[key] - target
+                span = (out[3][kx] - out[2][kx]) * dt
+                a = 0.0
+                b = 1.0
                 sig, eps, e, fe, slip = bsig, beps, be, bfe, bslip
                 _store(row, row_b)
                 tol = fs[F_TARGET_RTOL] * max(abs(target), 1.0)
@@ -526,25 +520,25 @@ def _run_point(
                         t,
                         w,
                         c,
-                        psig,
-                        peps,
-                        pe,
-                        pfe,
-                        pslip,
+                        xsig,
+                        xeps,
+                        xe,
+                        xfe,
+                        xslip,
                         P,
                         Q,
                         r,
                         dfe_dt,
-                        dt * cc,
-                        h,
+                        span * cc,
+                        1.0,
                         fs,
                         ints,
                     )
                     n_sub += oc[1]
                     if oc[0] == 0:
-                        csig, ceps, ce, cfe, cslip = _end_of(oc, psig, peps, pe, pfe, pslip)
+                        csig, ceps, ce, cfe, cslip = _end_of(oc, xsig, xeps, xe, xfe, xslip)
                     else:
-                        csig, ceps, ce, cfe, cslip = psig, peps, pe, pfe, pslip
+                        csig, ceps, ce, cfe, cslip = xsig, xeps, xe, xfe, xslip
                     _row(csig, ceps, ce, cfe, base_p, is_cq, row_b)
                     fc = row_b[key] - target
                     if _sign(fc) == _sign(fb):

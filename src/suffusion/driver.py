@@ -407,7 +407,7 @@ def _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps):
                 tau_on, base = onset
                 st_on = base[3]
                 if tau_on > base[0]:
-                    st_on = _advance(integ, base[3], ctrl, tau_on - base[0])
+                    st_on = _advance(integ, base[3], ctrl, tau_on - base[0], h0=1.0)
                 ev_row = make_row(st_on, tau_on if ctrl.t_name == "time" else 0.0, None, None)
                 result.add_event(
                     Event("instability", i_step, ev_row, "first non-positive second-order work")
@@ -462,9 +462,9 @@ def _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps):
             state, row = _locate(
                 integ,
                 st_prev,
-                row_prev,
                 ctrl,
                 dt,
+                recs,
                 hit,
                 targets[hit],
                 start_sign[hit],
@@ -517,23 +517,41 @@ def _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps):
             return state, row, "cap"
 
 
-def _advance(integ: _Integrator, state: State, ctrl: StepControl, dt: float) -> State:
-    """Integrate a part of an increment (used to place events and targets)."""
+def _advance(
+    integ: _Integrator, state: State, ctrl: StepControl, dt: float, h0: float | None = None
+) -> State:
+    """Integrate a part of an increment (used to place events and targets), starting with
+    the substep fraction h0 (default: the integrator's current one)."""
     h_saved = integ.h
+    if h0 is not None:
+        integ.h = h0
     new_state, _, fail = integ.integrate(state, ctrl, dt)
     integ.h = h_saved
     return state if fail else new_state
 
 
-def _locate(integ, st_prev, row_prev, ctrl, dt, key, target, sign0, make_row, t_prev, t0):
-    """Regula falsi (Illinois) on the fraction of the last increment that hits a target."""
-    a, fa = 0.0, row_prev[key] - target
-    b = 1.0
-    st_b = None
-    st_b = _advance(integ, st_prev, ctrl, dt)
-    row_b = make_row(st_b, 0.0, st_b.sigma - st_prev.sigma, st_b.eps - st_prev.eps)
+def _locate(integ, st_prev, ctrl, dt, recs, key, target, sign0, make_row, t_prev, t0):
+    """Regula falsi (Illinois) for the state at which ``key`` reaches ``target``, inside
+    the substep of the last increment that crossed it (``recs``: its substeps, fractions
+    of dt): each trial re-integrates from that substep's start, a span that was accepted
+    in one substep, so a trial costs about one substep."""
+
+    def row_of(st, frac):
+        time = (t_prev + ctrl.sign * dt * frac - t0) if ctrl.t_name == "time" else 0.0
+        return make_row(st, time, st.sigma - st_prev.sigma, st.eps - st_prev.eps)
+
+    # the first substep whose end is past the target (the last one at the latest)
+    k = next(
+        (i for i, r in enumerate(recs) if np.sign(row_of(r[5], r[1])[key] - target) != sign0),
+        len(recs) - 1,
+    )
+    t_a, t_b, _d2w, _nrm, s_a, s_b = recs[k]
+    row_b = row_of(s_b, t_b)
+    fa = row_of(s_a, t_a)[key] - target
     fb = row_b[key] - target
-    best = (st_b, row_b)
+    a, b = 0.0, 1.0
+    span = (t_b - t_a) * dt
+    best = (s_b, row_b)
     tol = integ.s.target_rtol * max(abs(target), 1.0)
     side = 0
     for _ in range(60):
@@ -542,13 +560,8 @@ def _locate(integ, st_prev, row_prev, ctrl, dt, key, target, sign0, make_row, t_
         c = b - fb * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
         if not (a < c < b):
             c = 0.5 * (a + b)
-        st_c = _advance(integ, st_prev, ctrl, dt * c)
-        row_c = make_row(
-            st_c,
-            (t_prev + ctrl.sign * dt * c - t0) if ctrl.t_name == "time" else 0.0,
-            st_c.sigma - st_prev.sigma,
-            st_c.eps - st_prev.eps,
-        )
+        st_c = _advance(integ, s_a, ctrl, span * c, h0=1.0)
+        row_c = row_of(st_c, t_a + c * (t_b - t_a))
         fc = row_c[key] - target
         if np.sign(fc) == np.sign(fb):
             b, fb = c, fc
