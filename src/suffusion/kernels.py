@@ -13,9 +13,14 @@ Public API (the Python wrappers only pack and unpack):
   :class:`suffusion.model.PlaneResponse`, as ``model.stress_increment_response``;
 - :func:`make_tangent` -> ``(state, active_or_None)`` returning a
   :class:`suffusion.model.Tangent`, as ``model.tangent``;
+- :func:`make_response_at` -> ``(state, sigma1, e1, fe1)``, as
+  ``model.response_at_void_ratio`` (the end void ratio given);
+- :func:`make_utilisation` -> ``state`` returning eta / tan(phi_p) per plane;
 - :func:`make_integrate` -> the whole ``MaterialPoint.integrate`` of one increment
   (Newton loop included) in one compiled call, returning an
   :class:`suffusion.material_point.Outcome`;
+- :func:`make_substepper` -> the substep loop of one output increment
+  (``driver._Integrator.integrate``) in one compiled call;
 - :func:`warmup` compiles (or loads from the cache) every kernel.
 
 Failure reasons are small ints inside the kernels (see ``REASONS``).
