@@ -197,6 +197,18 @@ def _end_of(out, sig, eps, e, fe, slip):
 
 
 @_pjit
+def _advance_part(normals, s, t, w, c, sig, eps, e, fe, slip, P, Q, r, dfe_dt, dt, fs, ints):
+    """driver._advance(..., h0=1.0): integrate a part of an increment (to place an event
+    or a target) from a state, starting with a whole span; the start state if it fails.
+    Returns (accepted substeps, sig, eps, e, fe, slip)."""
+    out = _advance(normals, s, t, w, c, sig, eps, e, fe, slip, P, Q, r, dfe_dt, dt, 1.0, fs, ints)
+    if out[0] != 0:
+        return out[1], sig, eps, e, fe, slip
+    sig1, eps1, e1, fe1, slip1 = _end_of(out, sig, eps, e, fe, slip)
+    return out[1], sig1, eps1, e1, fe1, slip1
+
+
+@_pjit
 def _store(dst, src):
     for i in range(NROW):
         dst[i] = src[i]
@@ -411,29 +423,11 @@ def _run_point(
                         pr_slip.copy(),
                     )
                     if tau_on > pr_ta:
-                        o2 = _advance(
-                            normals,
-                            s,
-                            t,
-                            w,
-                            c,
-                            osig,
-                            oeps,
-                            oe,
-                            ofe,
-                            oslip,
-                            P,
-                            Q,
-                            r,
-                            dfe_dt,
-                            tau_on - pr_ta,
-                            1.0,
-                            fs,
-                            ints,
-                        )
-                        n_sub += o2[1]
-                        if o2[0] == 0:
-                            osig, oeps, oe, ofe, oslip = _end_of(o2, osig, oeps, oe, ofe, oslip)
+                        n2, osig, oeps, oe, ofe, oslip = _advance_part(
+                            normals, s, t, w, c, osig, oeps, oe, ofe, oslip,
+                            P, Q, r, dfe_dt, tau_on - pr_ta, fs, ints,
+                        )  # fmt: skip
+                        n_sub += n2
                     _row(osig, oeps, oe, ofe, base_p, is_cq, ev)
                     _store(instab_row[i], ev)
                     instab_flag[i] = True
@@ -514,31 +508,11 @@ def _run_point(
                         cc = 0.5 * (a + b)
                     if not (a < cc < b):
                         cc = 0.5 * (a + b)
-                    oc = _advance(
-                        normals,
-                        s,
-                        t,
-                        w,
-                        c,
-                        xsig,
-                        xeps,
-                        xe,
-                        xfe,
-                        xslip,
-                        P,
-                        Q,
-                        r,
-                        dfe_dt,
-                        span * cc,
-                        1.0,
-                        fs,
-                        ints,
-                    )
-                    n_sub += oc[1]
-                    if oc[0] == 0:
-                        csig, ceps, ce, cfe, cslip = _end_of(oc, xsig, xeps, xe, xfe, xslip)
-                    else:
-                        csig, ceps, ce, cfe, cslip = xsig, xeps, xe, xfe, xslip
+                    nc, csig, ceps, ce, cfe, cslip = _advance_part(
+                        normals, s, t, w, c, xsig, xeps, xe, xfe, xslip,
+                        P, Q, r, dfe_dt, span * cc, fs, ints,
+                    )  # fmt: skip
+                    n_sub += nc
                     _row(csig, ceps, ce, cfe, base_p, is_cq, row_b)
                     fc = row_b[key] - target
                     if _sign(fc) == _sign(fb):
