@@ -186,3 +186,23 @@ def test_contract_returns_the_tangent_of_the_new_state():
         # first order in the increment (5e-7 here, a small fraction of the last one): measured
         # 3e-5; an inconsistent tangent (wrong active set, missing couplings) is off by > 1e-2
         assert np.linalg.norm(nxt.dsigma - pred) < 1e-3 * np.linalg.norm(nxt.dsigma)
+
+
+def test_equilibrium_sliding_inverts_the_hardening_law():
+    """(s6) evaluated at the equilibrium sliding gives back the mobilised ratio eta = T/f_n,
+    with either k_p scaling; and the Numba twin of (s6) gives the same kappa."""
+    from suffusion import kernels
+
+    rng = np.random.default_rng(7)
+    fn = rng.uniform(1.0, 50.0, 200)
+    tan_p = rng.uniform(0.3, 1.2, 200)
+    eta = tan_p * rng.uniform(0.0, 0.999, 200)
+    T = eta * fn
+    for c in (C, C._replace(kp_hertz=False)):
+        kp = M.plastic_stiffness(fn, c)
+        slip = M.equilibrium_sliding(T, fn, tan_p, kp)
+        kappa = M.hardening(slip, fn, tan_p, kp)
+        np.testing.assert_allclose(kappa, eta, rtol=1e-12, atol=1e-15)
+        args = zip(slip, fn, tan_p, kp, strict=True)
+        fast = [kernels.hardening(a, b, d, k) for a, b, d, k in args]
+        np.testing.assert_allclose(fast, kappa, rtol=1e-14)
