@@ -398,6 +398,17 @@ def _rss_now_kb() -> float:
         return float("nan")
 
 
+def _rss_projection(out: dict, child: dict, n: int, mb: float) -> None:
+    """The batch's peak RSS (the larger of the 1-worker and all-core runs), the resident
+    growth per test of ``child`` (a batch run's report) and the projection to 10 000."""
+    out["batch_peak_rss_mb"] = max(out["batch_peak_rss_1_mb"], out["batch_peak_rss_all_mb"])
+    grow_kb = max(0.0, (child["rss_after_kb"] - child["rss_before_kb"]) / n)
+    out["batch_rss_growth_per_test_kb"] = grow_kb
+    out["batch_peak_rss_projected_10000_mb"] = out["batch_peak_rss_mb"] + (
+        (N_FULL - n) * grow_kb * mb if n < N_FULL else 0.0
+    )
+
+
 def _batch_child(n: int, workers: int, seed: int) -> dict:
     """Runs in a fresh interpreter: one batch, its time and its memory."""
     from . import kernels
@@ -479,12 +490,7 @@ def measure_batch_compact(n: int, seed: int) -> dict:
         "batch_peak_rss_1_mb": one["maxrss_self_kb"] * mb,
         "batch_peak_rss_all_mb": allc["maxrss_self_kb"] * mb,
     }
-    out["batch_peak_rss_mb"] = max(out["batch_peak_rss_1_mb"], out["batch_peak_rss_all_mb"])
-    grow_kb = max(0.0, (allc["rss_after_kb"] - allc["rss_before_kb"]) / n)
-    out["batch_rss_growth_per_test_kb"] = grow_kb
-    out["batch_peak_rss_projected_10000_mb"] = out["batch_peak_rss_mb"] + (
-        (N_FULL - n) * grow_kb * mb if n < N_FULL else 0.0
-    )
+    _rss_projection(out, allc, n, mb)
     out["batch_peak_rss_note"] = (
         "compact path: one process, numba threads; ru_maxrss RUSAGE_SELF of the batch "
         "process (fresh subprocess); the 10 000 projection adds (10 000 - N) x the "
@@ -532,12 +538,7 @@ def measure_batch(n: int, seed: int) -> dict:
     # the simultaneous total
     peak_all = (allc["maxrss_self_kb"] + w_all * allc["maxrss_children_kb"]) * mb
     out["batch_peak_rss_all_mb"] = peak_all if w_all > 1 else out["batch_peak_rss_1_mb"]
-    out["batch_peak_rss_mb"] = max(out["batch_peak_rss_1_mb"], out["batch_peak_rss_all_mb"])
-    grow_kb = max(0.0, (one["rss_after_kb"] - one["rss_before_kb"]) / n)
-    out["batch_rss_growth_per_test_kb"] = grow_kb
-    out["batch_peak_rss_projected_10000_mb"] = out["batch_peak_rss_mb"] + (
-        (N_FULL - n) * grow_kb * mb if n < N_FULL else 0.0
-    )
+    _rss_projection(out, one, n, mb)
     out["batch_peak_rss_note"] = (
         "resource.getrusage ru_maxrss, each batch in a fresh subprocess: workers=1 -> "
         "RUSAGE_SELF of that process; all cores -> RUSAGE_SELF (parent, holds the results) "
