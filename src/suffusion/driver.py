@@ -277,7 +277,7 @@ def run_programme(
         try:
             status = _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps)
         except ProgrammeError as exc:
-            result.finalise(mp)
+            result.finalise()
             exc.partial_result = result  # the rows and events of the steps before this one
             raise
         except FloatingPointError as exc:
@@ -297,7 +297,7 @@ def run_programme(
         result.status = "completed"
     if progress:
         progress(1.0)
-    result.finalise(mp)
+    result.finalise()
     return result
 
 

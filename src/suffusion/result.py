@@ -198,7 +198,8 @@ class Result:
     def add_event(self, ev: Event) -> None:
         self.events.append(ev)
 
-    def finalise(self, mp=None) -> None:
+    def finalise(self) -> None:
+        """Build the column arrays from the rows (done at the end of a run)."""
         self._cols = {k: np.array([r[k] for r in self.rows]) for k in COLUMNS}
 
     # -- access ------------------------------------------------------------------------
