@@ -75,6 +75,7 @@ C_E_XI = 13
 C_KP_HERTZ = 14
 
 _SQRT2 = math.sqrt(2.0)
+_INV_SQRT2 = 1.0 / _SQRT2
 # Mandel order (11, 22, 33, 23, 13, 12), as suffusion.tensors
 _MI = np.array([0, 1, 2, 1, 0, 0], dtype=np.int64)
 _MJ = np.array([0, 1, 2, 2, 2, 1], dtype=np.int64)
@@ -186,29 +187,38 @@ def hertz_mindlin_ratio(fn, c):
 
 
 @_jit
-def normal_stiffness(fn, c):
-    """k_n = k_n0 (f_n/(G_g l^2))^n, (s3)."""
-    return c[C_KN0] * hertz_mindlin_ratio(fn, c)
+def scaled_hertz_mindlin_ratio(scale_ratio, b_pow):
+    """The factor of (s3) for a force f_n = scale b: (scale/(G_g l^2))^n b^n, with
+    ``scale_ratio`` = (scale/(G_g l^2))^n and ``b_pow`` = b^n computed once (the end
+    forces of an increment scale with 1/xi(e1) only, so their powers are hoisted out of
+    the void-ratio iteration; equal to :func:`hertz_mindlin_ratio` up to round-off)."""
+    return scale_ratio * b_pow
 
 
 @_jit
-def tangential_stiffness(fn, c):
-    """k_t = k_t0 (f_n/(G_g l^2))^n, (s3)."""
-    return c[C_KT0] * hertz_mindlin_ratio(fn, c)
+def normal_stiffness(ratio, c):
+    """k_n = k_n0 (f_n/(G_g l^2))^n, (s3), from the factor ``ratio``."""
+    return c[C_KN0] * ratio
 
 
 @_jit
-def elastic_normal_displacement(fn, c):
-    """delta_n^e(f_n) = integral of df_n / k_n(f_n), the exact integral of (s1)-(s3)."""
-    n = c[C_N]
-    return (c[C_GG] * (c[C_L] * c[C_L])) ** n * array_power(fn, 1.0 - n) / (c[C_KN0] * (1.0 - n))
+def tangential_stiffness(ratio, c):
+    """k_t = k_t0 (f_n/(G_g l^2))^n, (s3), from the factor ``ratio``."""
+    return c[C_KT0] * ratio
 
 
 @_jit
-def plastic_stiffness(fn, c):
+def elastic_normal_displacement(fn, ratio, c):
+    """delta_n^e(f_n) = integral of df_n / k_n(f_n), the exact integral of (s1)-(s3):
+    (G_g l^2)^n f_n^(1-n) / (k_n0 (1-n)) = f_n / (k_n0 ratio (1-n))."""
+    return fn / (c[C_KN0] * ratio * (1.0 - c[C_N]))
+
+
+@_jit
+def plastic_stiffness(ratio, c):
     """k_p of (s6): k_p0 (f_n/(G_g l^2))^n (model.md's scaling) or the constant k_p0."""
     if c[C_KP_HERTZ] != 0.0:
-        return c[C_KP0] * hertz_mindlin_ratio(fn, c)
+        return c[C_KP0] * ratio
     return c[C_KP0]
 
 
@@ -236,106 +246,162 @@ def dilatancy(T, fn, tan_0):
 
 
 @_jit
-def strain_from_displacements(dd, normals, w, c, out):
-    """Strain increment from plane displacement increments (global components), (s11):
-    du_{j,i} = (3/l) sum_a w_a ddelta_{a,j} n_{a,i}; writes the symmetric part to out."""
-    g = np.zeros((3, 3))
-    for i in range(3):
-        for j in range(3):
-            acc = 0.0
-            for a in range(normals.shape[0]):
-                acc += w[a] * dd[a, j] * normals[a, i]
-            g[i, j] = (3.0 / c[C_L]) * acc
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = 0.5 * (g[i, j] + g[j, i])
+def add_plane_strain(wa, n0, n1, n2, d0, d1, d2, acc):
+    """One plane's term of (s11): du_{j,i} = (3/l) sum_a w_a ddelta_{a,j} n_{a,i}, its
+    symmetric part accumulated (without the factor 3/l) into acc = (11, 22, 33, 23, 13,
+    12)."""
+    acc[0] += wa * (d0 * n0)
+    acc[1] += wa * (d1 * n1)
+    acc[2] += wa * (d2 * n2)
+    acc[3] += wa * (0.5 * (d2 * n1 + d1 * n2))
+    acc[4] += wa * (0.5 * (d2 * n0 + d0 * n2))
+    acc[5] += wa * (0.5 * (d1 * n0 + d0 * n1))
+
+
+@_jit
+def strain_of_sum(acc, c, out):
+    """The strain tensor (3/l) acc of :func:`add_plane_strain`'s sums, (s11)."""
+    k = 3.0 / c[C_L]
+    out[0, 0] = k * acc[0]
+    out[1, 1] = k * acc[1]
+    out[2, 2] = k * acc[2]
+    out[1, 2] = out[2, 1] = k * acc[3]
+    out[0, 2] = out[2, 0] = k * acc[4]
+    out[0, 1] = out[1, 0] = k * acc[5]
+
+
+@_jit
+def plane_displacement(fnq, fsq, ftq, fs0, ft0, fs1, ft1, T1, inv_kt, d_el, d_slip, c):
+    """Local displacement increment (d_n, d_s, d_t) of one plane for forces f0 -> f1 and
+    sliding increment d_slip. The path integrals of 1/k_t, of the sliding direction and
+    of the dilatancy ratio (s7) use the quadrature forces fq (mid-increment: second
+    order; start: first order, for the error estimate); ``inv_kt`` is 1/k_t(fnq) and
+    ``d_el`` the exact elastic normal displacement delta_n^e(f_n1) - delta_n^e(f_n0)."""
+    Tq = shear_force(fsq, ftq)
+    # sliding direction: along the shear force (normality of (4) in the plane); with no
+    # shear force yet (round-off level), the direction at the end of the increment
+    use_end = Tq <= 1e-12 * fnq
+    Tdir = T1 if use_end else Tq
+    safe = Tdir if Tdir > 0.0 else 1.0
+    us = (fs1 if use_end else fsq) / safe
+    ut = (ft1 if use_end else ftq) / safe
+    dn = d_el + d_slip * dilatancy(Tq, fnq, c[C_TAN_0])  # (s7)
+    ds = (fs1 - fs0) * inv_kt + d_slip * us
+    dt = (ft1 - ft0) * inv_kt + d_slip * ut
+    return dn, ds, dt
 
 
 # ----------------------------------------------------------------------------------------
 # Increment response
 # ----------------------------------------------------------------------------------------
 
+# rows of the prepared per-plane quantities of an increment (_prepare_start, _prepare_end)
+W_FN0, W_FS0, W_FT0, W_RATIO0, W_DEL0, W_BN1, W_BS1, W_BT1, W_BPOW1 = range(9)
+N_WORK = 9
+
 
 @_jit
-def plane_displacements(fn0, fs0, ft0, fn1, fs1, ft1, d_slip, normals, s, t, c, order, dd):
-    """Displacement increment of each plane (global components) for forces f0 -> f1 and
-    sliding increment d_slip, into dd (N, 3). order=2: mid-increment quadrature of k_t,
-    of the sliding direction and of the dilatancy ratio; order=1: start-of-increment."""
+def _prepare_start(sigma0, e0, normals, s, t, c, work):
+    """The start of an increment: the forces (s13) at (sigma0, e0), their (s3) factor and
+    elastic normal displacement, into the rows W_FN0 .. W_DEL0 of ``work``."""
+    contact_forces(sigma0, contact_density(e0, c), normals, s, t, c, work[W_FN0], work[W_FS0],
+                   work[W_FT0])  # fmt: skip
     for a in range(normals.shape[0]):
-        if order == 2:
-            fnq = 0.5 * (fn0[a] + fn1[a])
-            fsq = 0.5 * (fs0[a] + fs1[a])
-            ftq = 0.5 * (ft0[a] + ft1[a])
-        else:
-            fnq, fsq, ftq = fn0[a], fs0[a], ft0[a]
-        Tq = shear_force(fsq, ftq)
-        # sliding direction: along the shear force (normality of (4) in the plane)
-        T1 = shear_force(fs1[a], ft1[a])
-        use_end = Tq <= 1e-12 * fnq  # no shear force yet: use the end direction
-        Tdir = T1 if use_end else Tq
-        safe = Tdir if Tdir > 0.0 else 1.0
-        us = (fs1[a] if use_end else fsq) / safe
-        ut = (ft1[a] if use_end else ftq) / safe
-        kt = tangential_stiffness(fnq, c)
-        dn = elastic_normal_displacement(fn1[a], c) - elastic_normal_displacement(fn0[a], c)
-        dn = dn + d_slip[a] * dilatancy(Tq, fnq, c[C_TAN_0])  # (s7)
-        ds = (fs1[a] - fs0[a]) / kt + d_slip[a] * us
-        dt = (ft1[a] - ft0[a]) / kt + d_slip[a] * ut
-        for j in range(3):
-            dd[a, j] = dn * normals[a, j] + ds * s[a, j] + dt * t[a, j]
+        fn0 = work[W_FN0, a]
+        r0 = hertz_mindlin_ratio(fn0, c) if fn0 > 0.0 else 1.0
+        work[W_RATIO0, a] = r0
+        work[W_DEL0, a] = elastic_normal_displacement(fn0, r0, c)
 
 
 @_jit
-def _end_state(
-    e1,
-    sigma1,
-    p1,
-    e0,
-    slip0,
-    erosion_factor,
-    fn0,
-    fs0,
-    ft0,
-    normals,
-    s,
-    t,
-    w,
-    c,
-    fn1,
-    fs1,
-    ft1,
-    slip1,
-    d_slip,
-    deps,
-    dd,
-):
+def _prepare_end(sigma1, normals, s, t, c, work):
+    """The end of an increment, as far as it does not depend on the end void ratio: the
+    tractions b = sigma1.n in the local frame (the end forces are (3 l^2/xi(e1)) b,
+    (s13)) and b_n^n, into the rows W_BN1 .. W_BPOW1 of ``work``."""
+    # xi = 3 l^2 makes the scale of (s13) exactly 1: the tractions themselves
+    contact_forces(sigma1, 3.0 * (c[C_L] * c[C_L]), normals, s, t, c, work[W_BN1], work[W_BS1],
+                   work[W_BT1])  # fmt: skip
+    for a in range(normals.shape[0]):
+        bn = work[W_BN1, a]
+        work[W_BPOW1, a] = array_power(bn, c[C_N]) if bn > 0.0 else 1.0
+
+
+@_jit
+def _end_state(e1, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip1, deps, acc):
     """phi(e1) of the reference: the end-of-increment planes at void ratio e1.
 
-    Fills fn1.., slip1, d_slip, deps; returns (reason, e_new, max utilisation)."""
-    xi1 = contact_density(e1, c)
-    contact_forces(sigma1, xi1, normals, s, t, c, fn1, fs1, ft1)
+    Fills slip1 and deps (the midpoint-quadrature strain increment); returns (reason,
+    e_new, max utilisation)."""
     N = normals.shape[0]
+    sc = 3.0 * (c[C_L] * c[C_L]) / contact_density(e1, c)
     for a in range(N):
-        if fn1[a] <= 0.0:
+        if not sc * work[W_BN1, a] > 0.0:
             return TENSION, 0.0, 0.0
     tan_p = interlocking_friction(e1, p1, c)
+    sc_ratio = array_power(sc / (c[C_GG] * (c[C_L] * c[C_L])), c[C_N])
+    for k in range(6):
+        acc[k] = 0.0
     umax = -np.inf
     for a in range(N):
-        u = significant_shear(shear_force(fs1[a], ft1[a]), fn1[a]) / (fn1[a] * tan_p)
-        if not u <= umax:  # (NaN propagates)
+        fn1 = sc * work[W_BN1, a]
+        fs1 = sc * work[W_BS1, a]
+        ft1 = sc * work[W_BT1, a]
+        T1r = shear_force(fs1, ft1)
+        T1 = significant_shear(T1r, fn1)
+        u = T1 / (fn1 * tan_p)
+        if not u < 1.0:  # (also catches NaN)
+            return LIMIT, 0.0, 0.0
+        if u > umax:
             umax = u
-    if not umax < 1.0:  # (also catches NaN)
-        return LIMIT, 0.0, 0.0
-    for a in range(N):
-        T1 = significant_shear(shear_force(fs1[a], ft1[a]), fn1[a])
-        eq = equilibrium_sliding(T1, fn1[a], tan_p, plastic_stiffness(fn1[a], c))
-        slip1[a] = slip0[a] if slip0[a] >= eq else eq
-        d_slip[a] = slip1[a] - slip0[a]
-    plane_displacements(fn0, fs0, ft0, fn1, fs1, ft1, d_slip, normals, s, t, c, 2, dd)
-    strain_from_displacements(dd, normals, w, c, deps)
+        ratio1 = scaled_hertz_mindlin_ratio(sc_ratio, work[W_BPOW1, a])
+        eq = equilibrium_sliding(T1, fn1, tan_p, plastic_stiffness(ratio1, c))
+        sl = slip0[a] if slip0[a] >= eq else eq
+        slip1[a] = sl
+        # displacement by the midpoint quadrature
+        fn0 = work[W_FN0, a]
+        fs0 = work[W_FS0, a]
+        ft0 = work[W_FT0, a]
+        fnq = 0.5 * (fn0 + fn1)
+        inv_kt = 1.0 / tangential_stiffness(hertz_mindlin_ratio(fnq, c), c)
+        d_el = elastic_normal_displacement(fn1, ratio1, c) - work[W_DEL0, a]
+        dn, ds, dt = plane_displacement(fnq, 0.5 * (fs0 + fs1), 0.5 * (ft0 + ft1), fs0, ft0,
+                                        fs1, ft1, T1r, inv_kt, d_el, sl - slip0[a], c)  # fmt: skip
+        add_plane_strain(w[a], normals[a, 0], normals[a, 1], normals[a, 2],
+                         dn * normals[a, 0] + ds * s[a, 0] + dt * t[a, 0],
+                         dn * normals[a, 1] + ds * s[a, 1] + dt * t[a, 1],
+                         dn * normals[a, 2] + ds * s[a, 2] + dt * t[a, 2], acc)  # fmt: skip
+    strain_of_sum(acc, c, deps)
     tr = deps[0, 0] + deps[1, 1] + deps[2, 2]
     e_new = (1.0 + e0) * (1.0 - tr) * erosion_factor - 1.0
     return OK, e_new, umax
+
+
+@_jit
+def _start_quadrature_strain(e1, slip0, slip1, work, normals, s, t, w, c, deps_low, acc):
+    """The first-order (start-of-increment quadrature) strain increment of the end state
+    at void ratio e1 with sliding slip1, for the error estimate."""
+    sc = 3.0 * (c[C_L] * c[C_L]) / contact_density(e1, c)
+    sc_ratio = array_power(sc / (c[C_GG] * (c[C_L] * c[C_L])), c[C_N])
+    for k in range(6):
+        acc[k] = 0.0
+    for a in range(normals.shape[0]):
+        fn1 = sc * work[W_BN1, a]
+        fs1 = sc * work[W_BS1, a]
+        ft1 = sc * work[W_BT1, a]
+        fn0 = work[W_FN0, a]
+        fs0 = work[W_FS0, a]
+        ft0 = work[W_FT0, a]
+        ratio1 = scaled_hertz_mindlin_ratio(sc_ratio, work[W_BPOW1, a])
+        inv_kt = 1.0 / tangential_stiffness(work[W_RATIO0, a], c)
+        d_el = elastic_normal_displacement(fn1, ratio1, c) - work[W_DEL0, a]
+        dn, ds, dt = plane_displacement(fn0, fs0, ft0, fs0, ft0, fs1, ft1,
+                                        shear_force(fs1, ft1), inv_kt, d_el,
+                                        slip1[a] - slip0[a], c)  # fmt: skip
+        add_plane_strain(w[a], normals[a, 0], normals[a, 1], normals[a, 2],
+                         dn * normals[a, 0] + ds * s[a, 0] + dt * t[a, 0],
+                         dn * normals[a, 1] + ds * s[a, 1] + dt * t[a, 1],
+                         dn * normals[a, 2] + ds * s[a, 2] + dt * t[a, 2], acc)  # fmt: skip
+    strain_of_sum(acc, c, deps_low)
 
 
 @_jit
@@ -367,11 +433,6 @@ def response_kernel(
     deps_low = np.zeros((3, 3))
     slip_out = np.empty(N)
     active = np.zeros(N, dtype=np.bool_)
-    xi0 = contact_density(e0, c)
-    fn0 = np.empty(N)
-    fs0 = np.empty(N)
-    ft0 = np.empty(N)
-    contact_forces(sigma0, xi0, normals, s, t, c, fn0, fs0, ft0)
     p1 = (sigma1[0, 0] + sigma1[1, 1] + sigma1[2, 2]) / 3.0
     if p1 <= 0.0:
         return TENSION, e0, deps, deps_low, slip_out, active, 1.0, 0
@@ -379,38 +440,20 @@ def response_kernel(
     if ec1 <= 0.0:
         return CSL, e0, deps, deps_low, slip_out, active, 1.0, 0
     erosion_factor = (1.0 - fe0) / (1.0 - fe1)
-    # two sets of end-of-increment buffers: "a" (last good point) and "b" (trial)
-    fn_a, fs_a, ft_a = np.empty(N), np.empty(N), np.empty(N)
-    fn_b, fs_b, ft_b = np.empty(N), np.empty(N), np.empty(N)
-    slip_a, dsl_a, slip_b, dsl_b = np.empty(N), np.empty(N), np.empty(N), np.empty(N)
+    work = np.empty((N_WORK, N))
+    _prepare_start(sigma0, e0, normals, s, t, c, work)
+    _prepare_end(sigma1, normals, s, t, c, work)
+    # two end-of-increment buffers: "a" (last good point) and "b" (trial)
+    slip_a = np.empty(N)
+    slip_b = np.empty(N)
     deps_a = np.zeros((3, 3))
     deps_b = np.zeros((3, 3))
-    dd = np.empty((N, 3))
+    acc = np.empty(6)
 
     # secant iteration on r(e) = phi(e) - e, safeguarded by halving towards a good point
     e_a = e_guess if has_guess else (1.0 + e0) * erosion_factor - 1.0
     why, enew_a, util_a = _end_state(
-        e_a,
-        sigma1,
-        p1,
-        e0,
-        slip0,
-        erosion_factor,
-        fn0,
-        fs0,
-        ft0,
-        normals,
-        s,
-        t,
-        w,
-        c,
-        fn_a,
-        fs_a,
-        ft_a,
-        slip_a,
-        dsl_a,
-        deps_a,
-        dd,
+        e_a, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip_a, deps_a, acc
     )
     if why != OK:
         return why, e0, deps, deps_low, slip_out, active, 1.0, 0
@@ -422,27 +465,7 @@ def response_kernel(
         if e_b <= 0.0:
             return FEEDBACK, e0, deps, deps_low, slip_out, active, 1.0, 0
         why, enew_b, util_b = _end_state(
-            e_b,
-            sigma1,
-            p1,
-            e0,
-            slip0,
-            erosion_factor,
-            fn0,
-            fs0,
-            ft0,
-            normals,
-            s,
-            t,
-            w,
-            c,
-            fn_b,
-            fs_b,
-            ft_b,
-            slip_b,
-            dsl_b,
-            deps_b,
-            dd,
+            e_b, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip_b, deps_b, acc
         )
         it += 1
         if why != OK:
@@ -455,23 +478,40 @@ def response_kernel(
             e_next = e_b - r_b * (e_b - e_a) / denom if denom != 0.0 else enew_b
         # out_a <- out_b
         e_a, r_a, enew_a, util_a = e_b, r_b, enew_b, util_b
-        fn_a, fn_b = fn_b, fn_a
-        fs_a, fs_b = fs_b, fs_a
-        ft_a, ft_b = ft_b, ft_a
         slip_a, slip_b = slip_b, slip_a
-        dsl_a, dsl_b = dsl_b, dsl_a
         deps_a, deps_b = deps_b, deps_a
         if converged:
             break
         e_b = e_next
     if abs(r_a) > e_tol * (1.0 + abs(e_a)):
         return FEEDBACK, e0, deps, deps_low, slip_out, active, 1.0, 0
-    plane_displacements(fn0, fs0, ft0, fn_a, fs_a, ft_a, dsl_a, normals, s, t, c, 1, dd)
-    strain_from_displacements(dd, normals, w, c, deps_low)
+    _start_quadrature_strain(e_a, slip0, slip_a, work, normals, s, t, w, c, deps_low, acc)
     for a in range(N):
         slip_out[a] = slip_a[a]
-        active[a] = dsl_a[a] > 0.0
+        active[a] = slip_a[a] - slip0[a] > 0.0
     return OK, enew_a, deps_a, deps_low, slip_out, active, util_a, it
+
+
+@_jit
+def _response_at_end(sigma1, e1, e0, slip0, erosion_factor, work, normals, s, t, w, c, slip1,
+                     deps, acc):  # fmt: skip
+    """``model.response_at_void_ratio`` without its first-order check, on a ``work`` whose
+    start rows are prepared: the end state at (sigma1, e1). Fills slip1 and deps; returns
+    (reason, implied e, utilisation)."""
+    p1 = (sigma1[0, 0] + sigma1[1, 1] + sigma1[2, 2]) / 3.0
+    if not p1 > 0.0:
+        return TENSION, e0, 1.0
+    if not critical_void_ratio(p1, c) > 0.0:
+        return CSL, e0, 1.0
+    if not e1 > 0.0:
+        return FEEDBACK, e0, 1.0
+    _prepare_end(sigma1, normals, s, t, c, work)
+    why, e_new, util = _end_state(
+        e1, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip1, deps, acc
+    )
+    if why != OK:
+        return why, e0, 1.0
+    return OK, e_new, util
 
 
 @_jit
@@ -483,47 +523,18 @@ def response_at_kernel(normals, s, t, w, c, sigma0, e0, fe0, slip0, sigma1, e1, 
     deps_check = np.zeros((3, 3))
     slip1 = np.empty(N)
     active = np.zeros(N, dtype=np.bool_)
-    p1 = (sigma1[0, 0] + sigma1[1, 1] + sigma1[2, 2]) / 3.0
-    if not p1 > 0.0:
-        return TENSION, e0, deps, deps_check, slip1, active, 1.0
-    if not critical_void_ratio(p1, c) > 0.0:
-        return CSL, e0, deps, deps_check, slip1, active, 1.0
-    if not e1 > 0.0:
-        return FEEDBACK, e0, deps, deps_check, slip1, active, 1.0
-    fn0, fs0, ft0 = np.empty(N), np.empty(N), np.empty(N)
-    contact_forces(sigma0, contact_density(e0, c), normals, s, t, c, fn0, fs0, ft0)
-    fn1, fs1, ft1 = np.empty(N), np.empty(N), np.empty(N)
-    d_slip = np.empty(N)
-    dd = np.empty((N, 3))
-    why, e_new, util = _end_state(
-        e1,
-        sigma1,
-        p1,
-        e0,
-        slip0,
-        (1.0 - fe0) / (1.0 - fe1),
-        fn0,
-        fs0,
-        ft0,
-        normals,
-        s,
-        t,
-        w,
-        c,
-        fn1,
-        fs1,
-        ft1,
-        slip1,
-        d_slip,
-        deps,
-        dd,
-    )
+    work = np.empty((N_WORK, N))
+    acc = np.empty(6)
+    _prepare_start(sigma0, e0, normals, s, t, c, work)
+    why, e_new, util = _response_at_end(
+        sigma1, e1, e0, slip0, (1.0 - fe0) / (1.0 - fe1), work, normals, s, t, w, c, slip1,
+        deps, acc,
+    )  # fmt: skip
     if why != OK:
-        return why, e0, deps, deps_check, slip1, active, 1.0
-    plane_displacements(fn0, fs0, ft0, fn1, fs1, ft1, d_slip, normals, s, t, c, 1, dd)
-    strain_from_displacements(dd, normals, w, c, deps_check)
+        return why, e0, np.zeros((3, 3)), deps_check, slip1, active, 1.0
+    _start_quadrature_strain(e1, slip0, slip1, work, normals, s, t, w, c, deps_check, acc)
     for a in range(N):
-        active[a] = d_slip[a] > 0.0
+        active[a] = slip1[a] - slip0[a] > 0.0
     return OK, e_new, deps, deps_check, slip1, active, util
 
 
@@ -542,11 +553,18 @@ def at_yield_kernel(normals, s, t, c, sigma, e, slip, rtol):
     tan_p = interlocking_friction(e, p, c)
     out = np.zeros(N, dtype=np.bool_)
     for a in range(N):
-        T = shear_force(fs[a], ft[a])
-        eq = equilibrium_sliding(T, fn[a], tan_p, plastic_stiffness(fn[a], c))
-        # a shear force at round-off level (isotropic stress) is no shear force
-        out[a] = (T > 1e-12 * fn[a]) and (slip[a] > 0.0) and (eq >= slip[a] * (1.0 - rtol))
+        out[a] = _on_hardening_curve(fn[a], fs[a], ft[a], slip[a], tan_p, c, rtol)
     return out
+
+
+@_jit
+def _on_hardening_curve(fn, fs, ft, slip, tan_p, c, rtol):
+    """Whether a plane sits on its hardening curve (its sliding is the equilibrium one)."""
+    T = shear_force(fs, ft)
+    if not (T > 1e-12 * fn and slip > 0.0):  # round-off shear (isotropic) is no shear
+        return False
+    eq = equilibrium_sliding(T, fn, tan_p, plastic_stiffness(hertz_mindlin_ratio(fn, c), c))
+    return eq >= slip * (1.0 - rtol)
 
 
 @_jit
@@ -564,6 +582,18 @@ def plane_utilisation_kernel(normals, s, t, c, sigma, e):
 
 
 @_jit
+def sym_mandel(n0, n1, n2, v0, v1, v2, out):
+    """Mandel 6-vector of sym(n (x) v): the strain of a plane displacement v on normal n
+    in (s11) (and, transposed, the traction sigma.n of (s13))."""
+    out[0] = n0 * v0
+    out[1] = n1 * v1
+    out[2] = n2 * v2
+    out[3] = (n1 * v2 + n2 * v1) * _INV_SQRT2
+    out[4] = (n0 * v2 + n2 * v0) * _INV_SQRT2
+    out[5] = (n0 * v1 + n1 * v0) * _INV_SQRT2
+
+
+@_jit
 def tangent_kernel(normals, s, t, w, c, sigma, e, fe, slip, has_active, active_in):
     """Tangent compliance (s15)-(s16) with the void-ratio and pressure couplings.
 
@@ -572,128 +602,149 @@ def tangent_kernel(normals, s, t, w, c, sigma, e, fe, slip, has_active, active_i
     g: gradient of the equilibrium sliding, the inverse of (s6)); the couplings of
     tan(phi_p) with p' ((s9b), (s8)) and with e (s8), of xi with e (s18) and of e with
     eps_v and fe are eliminated exactly (a rank-one update). Returns (C (6,6) Mandel,
-    c_fe (6,), feedback).
+    c_fe (6,), feedback, A (6,6), a_e (6,)), as ``model.tangent``.
+
+    The same sums as the reference, arranged for speed: with N_a the Mandel map
+    v -> sym(n_a (x) v), the plane's global compliance R Dl R^T is
+    (1/k_t) I + (1/k_n - 1/k_t) n n^T + (R b)(R g)^T on a sliding plane, so
+    sum_a w_a N_a R Dl R^T N_a^T needs only the second moment sum (w/k_t) n n^T, the
+    fourth moment sum w (1/k_n - 1/k_t) m m^T (m = N_a n) and one rank-one term per
+    sliding plane.
     """
     N = normals.shape[0]
     lc = c[C_L]
     p = (sigma[0, 0] + sigma[1, 1] + sigma[2, 2]) / 3.0
     xi = contact_density(e, c)
-    fn, fs, ft = np.empty(N), np.empty(N), np.empty(N)
-    contact_forces(sigma, xi, normals, s, t, c, fn, fs, ft)
+    scale = 3.0 * (lc * lc) / xi
     tan_p = interlocking_friction(e, p, c)
     ec = critical_void_ratio(p, c)
-    if has_active:
-        active = active_in
-    else:
-        active = at_yield_kernel(normals, s, t, c, sigma, e, slip, 1e-9)
     n_kp = c[C_N] if c[C_KP_HERTZ] != 0.0 else 0.0
     beta = contact_density_log_slope(e)
     kp_press = tan_p * c[C_M] * (-c[C_LAM] / (p * ec)) / 3.0
     k_e = -tan_p * c[C_M] / e
-    # per plane: Dg = R Dl R^T (global compliance of the plane), Rb h, and dd/de
-    Dg = np.empty((N, 3, 3))
-    Rbh = np.empty((N, 3))  # Rb * (h kp_press)
-    dd_de = np.empty((N, 3))
-    R = np.empty((3, 3))
-    Dl = np.empty((3, 3))
-    b = np.empty(3)
-    g = np.empty(3)
-    Rb = np.empty(3)
-    fglob = np.empty(3)
-    for a in range(N):
-        T = shear_force(fs[a], ft[a])
-        kn = normal_stiffness(fn[a], c)
-        kt = tangential_stiffness(fn[a], c)
-        kp = plastic_stiffness(fn[a], c)
-        act = active[a] and (T > 1e-12 * fn[a])
-        safeT = T if T > 0.0 else 1.0
-        eta = T / fn[a]
-        D = tan_p - eta if act else 1.0
-        slip_eq = T * tan_p / (kp * D) if act else 0.0
-        dS_dT = tan_p**2 / (kp * D**2)
-        dS_dfn = -n_kp * slip_eq / fn[a] - eta**2 * tan_p / (kp * D**2)
-        dS_dtan = -T * eta / (kp * D**2)
-        # local frame R = [n s t] (columns)
-        for i in range(3):
-            R[i, 0] = normals[a, i]
-            R[i, 1] = s[a, i]
-            R[i, 2] = t[a, i]
-        b[0] = dilatancy(T, fn[a], c[C_TAN_0])
-        b[1] = fs[a] / safeT
-        b[2] = ft[a] / safeT
-        g[0] = dS_dfn
-        g[1] = dS_dT * fs[a] / safeT
-        g[2] = dS_dT * ft[a] / safeT
-        for i in range(3):
-            for j in range(3):
-                Dl[i, j] = 0.0
-        Dl[0, 0] = 1.0 / kn
-        Dl[1, 1] = 1.0 / kt
-        Dl[2, 2] = 1.0 / kt
-        if act:
-            for i in range(3):
-                for j in range(3):
-                    Dl[i, j] += b[i] * g[j]
-        for i in range(3):
-            for m in range(3):
-                acc = 0.0
-                for j in range(3):
-                    for k in range(3):
-                        acc += R[i, j] * Dl[j, k] * R[m, k]
-                Dg[a, i, m] = acc
-        h = dS_dtan if act else 0.0
-        for i in range(3):
-            Rb[i] = dot3(R[i, 0], R[i, 1], R[i, 2], b[0], b[1], b[2]) if act else 0.0
-            Rbh[a, i] = Rb[i] * (h * kp_press)
-        # void-ratio part: df = f beta de (xi), d tan_p = -tan_p m de / e
-        for i in range(3):
-            fglob[i] = fn[a] * normals[a, i] + fs[a] * s[a, i] + ft[a] * t[a, i]
-        for j in range(3):
-            acc = dot3(Dg[a, j, 0], Dg[a, j, 1], Dg[a, j, 2], fglob[0], fglob[1], fglob[2])
-            dd_de[a, j] = beta * acc + Rb[j] * (h * k_e)
-    scale = 3.0 * (lc * lc) / xi
     k_s = (3.0 / lc) * scale
-    # stress part: A_ijpq = (3/l) scale sum w n_i Dg_jp n_q
-    #   + (3/l) sum w n_i Rb_j h kp_press delta_pq (pressure dependence of tan_p via e_c)
-    A = np.zeros((3, 3, 3, 3))
-    for i in range(3):
-        for j in range(3):
-            for pp in range(3):
-                for q in range(3):
-                    acc = 0.0
-                    for a in range(N):
-                        acc += w[a] * normals[a, i] * Dg[a, j, pp] * normals[a, q]
-                    A[i, j, pp, q] = k_s * acc
-            for pp in range(3):
-                acc = 0.0
-                for a in range(N):
-                    acc += w[a] * normals[a, i] * Rbh[a, j]
-                A[i, j, pp, pp] += (3.0 / lc) * acc
-    # a_e: d eps / de at fixed stress
-    ae = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            acc = 0.0
-            for a in range(N):
-                acc += w[a] * dd_de[a, j] * normals[a, i]
-            ae[i, j] = (3.0 / lc) * acc
-    ae_s = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            ae_s[i, j] = 0.5 * (ae[i, j] + ae[j, i])
-    # Mandel form of the symmetrised A, built directly
+    M2 = np.zeros((3, 3))  # sum w / k_t n n^T
+    M4 = np.zeros((6, 6))  # sum w (1/k_n - 1/k_t) m m^T
+    AP = np.zeros((6, 6))  # sum over sliding planes of w (N Rb)(N Rg)^T
+    zp = np.zeros(6)  # sum w N (Rb h) (pressure coupling, times kp_press)
+    aeM = np.zeros(6)  # sum w N dd_de
+    m = np.empty(6)
+    u = np.empty(6)
+    v = np.empty(6)
+    for a in range(N):
+        n0, n1, n2 = normals[a, 0], normals[a, 1], normals[a, 2]
+        # contact forces (s13), as contact_forces
+        tr0 = n0 * sigma[0, 0] + n1 * sigma[1, 0] + n2 * sigma[2, 0]
+        tr1 = n0 * sigma[0, 1] + n1 * sigma[1, 1] + n2 * sigma[2, 1]
+        tr2 = n0 * sigma[0, 2] + n1 * sigma[1, 2] + n2 * sigma[2, 2]
+        fn = scale * dot3(tr0, tr1, tr2, n0, n1, n2)
+        fs = scale * dot3(tr0, tr1, tr2, s[a, 0], s[a, 1], s[a, 2])
+        ft = scale * dot3(tr0, tr1, tr2, t[a, 0], t[a, 1], t[a, 2])
+        T = shear_force(fs, ft)
+        ratio = hertz_mindlin_ratio(fn, c)
+        kn = normal_stiffness(ratio, c)
+        kt = tangential_stiffness(ratio, c)
+        kp = plastic_stiffness(ratio, c)
+        if has_active:
+            on = active_in[a]
+        else:  # at_yield_kernel
+            on = _on_hardening_curve(fn, fs, ft, slip[a], tan_p, c, 1e-9)
+        act = on and (T > 1e-12 * fn)
+        wa = w[a]
+        ikn = 1.0 / kn
+        ikt = 1.0 / kt
+        # elastic part: moments
+        ct = wa * ikt
+        M2[0, 0] += ct * n0 * n0
+        M2[1, 1] += ct * n1 * n1
+        M2[2, 2] += ct * n2 * n2
+        M2[0, 1] += ct * n0 * n1
+        M2[0, 2] += ct * n0 * n2
+        M2[1, 2] += ct * n1 * n2
+        sym_mandel(n0, n1, n2, n0, n1, n2, m)
+        cn = wa * (ikn - ikt)
+        for I in range(6):
+            mI = cn * m[I]
+            for J in range(I, 6):
+                M4[I, J] += mI * m[J]
+        # (R Dl R^T) f with f the global contact force: (fn/kn) n + (fs s + ft t)/kt ...
+        x0 = fn * ikn
+        x1 = fs * ikt
+        x2 = ft * ikt
+        if act:
+            safeT = T if T > 0.0 else 1.0
+            eta = T / fn
+            D = tan_p - eta
+            slip_eq = T * tan_p / (kp * D)
+            kD2 = kp * D * D
+            dS_dT = tan_p * tan_p / kD2
+            dS_dfn = -n_kp * slip_eq / fn - eta * eta * tan_p / kD2
+            dS_dtan = -T * eta / kD2
+            b0 = dilatancy(T, fn, c[C_TAN_0])
+            b1 = fs / safeT
+            b2 = ft / safeT
+            g0 = dS_dfn
+            g1 = dS_dT * fs / safeT
+            g2 = dS_dT * ft / safeT
+            # R b and R g (global)
+            rb0 = n0 * b0 + s[a, 0] * b1 + t[a, 0] * b2
+            rb1 = n1 * b0 + s[a, 1] * b1 + t[a, 1] * b2
+            rb2 = n2 * b0 + s[a, 2] * b1 + t[a, 2] * b2
+            rg0 = n0 * g0 + s[a, 0] * g1 + t[a, 0] * g2
+            rg1 = n1 * g0 + s[a, 1] * g1 + t[a, 1] * g2
+            rg2 = n2 * g0 + s[a, 2] * g1 + t[a, 2] * g2
+            sym_mandel(n0, n1, n2, rb0, rb1, rb2, u)
+            sym_mandel(n0, n1, n2, rg0, rg1, rg2, v)
+            for I in range(6):
+                uI = wa * u[I]
+                for J in range(6):
+                    AP[I, J] += uI * v[J]
+            gf = g0 * fn + g1 * fs + g2 * ft
+            x0 += b0 * gf
+            x1 += b1 * gf
+            x2 += b2 * gf
+            hp = wa * dS_dtan * kp_press
+            he = wa * dS_dtan * k_e
+            for I in range(6):
+                zp[I] += hp * u[I]
+        else:
+            he = 0.0
+        # void-ratio part: dd/de = beta (R Dl R^T) f + (R b) h k_e
+        d0 = x0 * n0 + x1 * s[a, 0] + x2 * t[a, 0]
+        d1 = x0 * n1 + x1 * s[a, 1] + x2 * t[a, 1]
+        d2 = x0 * n2 + x1 * s[a, 2] + x2 * t[a, 2]
+        sym_mandel(n0, n1, n2, d0, d1, d2, v)
+        bw = wa * beta
+        for I in range(6):
+            aeM[I] += bw * v[I]
+        if act:
+            for I in range(6):
+                aeM[I] += he * u[I]
+    # assemble AM = k_s (sum w/k_t P_a + M4 + AP) + (3/l) zp (x) [1 1 1 0 0 0]
+    M2[1, 0] = M2[0, 1]
+    M2[2, 0] = M2[0, 2]
+    M2[2, 1] = M2[1, 2]
+    for I in range(6):
+        for J in range(I):
+            M4[I, J] = M4[J, I]
     AM = np.empty((6, 6))
     for I in range(6):
         i, j = _MI[I], _MJ[I]
         for J in range(6):
             pp, q = _MI[J], _MJ[J]
-            a1 = 0.5 * (A[i, j, pp, q] + A[j, i, pp, q])
-            a2 = 0.5 * (A[i, j, q, pp] + A[j, i, q, pp])
-            AM[I, J] = 0.5 * (a1 + a2) * _MW[I] * _MW[J]
-    aeM = np.empty(6)
+            # sum_a (w/k_t) P_a from the second moment
+            pe = 0.25 * (
+                (M2[i, pp] if j == q else 0.0)
+                + (M2[i, q] if j == pp else 0.0)
+                + (M2[j, pp] if i == q else 0.0)
+                + (M2[j, q] if i == pp else 0.0)
+            )
+            AM[I, J] = k_s * (pe * _MW[I] * _MW[J] + M4[I, J] + AP[I, J])
+        for J in range(3):
+            AM[I, J] += (3.0 / lc) * zp[I]
     for I in range(6):
-        aeM[I] = ae_s[_MI[I], _MJ[I]] * _MW[I]
-    tr_ae = ae_s[0, 0] + ae_s[1, 1] + ae_s[2, 2]
+        aeM[I] *= 3.0 / lc
+    tr_ae = aeM[0] + aeM[1] + aeM[2]
     feedback = 1.0 + (1.0 + e) * tr_ae
     fac = (1.0 + e) / feedback
     C = np.empty((6, 6))
@@ -943,21 +994,31 @@ def integrate_kernel(
         best_ds = ds_it
         best_e = e_it
         best_deps = z33
-        best_chk = z33
         best_slip = zN
         best_util = 1.0
         best_depsM = z6
+        best_sig = np.zeros((3, 3))
         stalled = 0
         have_step = False
         step = np.zeros(7)
         Rc = np.empty(6)
         dM = np.empty(6)
         sig_it = np.empty((3, 3))
+        act = np.empty(N, dtype=np.bool_)
+        # the start of the increment is the same for every trial; the first-order check
+        # of the error estimate is only needed at the accepted trial
+        work = np.empty((N_WORK, N))
+        acc = np.empty(6)
+        _prepare_start(sigma0, e0, normals, s, t, c, work)
+        erosion_factor = (1.0 - fe0) / (1.0 - fe1)
         while True:
             from_mandel3(sig0 + ds_it, sig_it)
-            why, e_impl, deps, deps_chk, slip1, act, util = response_at_kernel(
-                normals, s, t, w, c, sigma0, e0, fe0, slip0, sig_it, e_it, fe1
-            )
+            deps = np.zeros((3, 3))
+            slip1 = np.empty(N)
+            why, e_impl, util = _response_at_end(
+                sig_it, e_it, e0, slip0, erosion_factor, work, normals, s, t, w, c, slip1,
+                deps, acc,
+            )  # fmt: skip
             if why != OK:
                 # the trial went past a limit of the planes: damp the last correction
                 if not have_step or it >= newton_max_iter:
@@ -985,7 +1046,7 @@ def integrate_kernel(
                 best_ds = ds_it.copy()
                 best_e = e_it
                 best_deps = deps
-                best_chk = deps_chk
+                best_sig[:, :] = sig_it
                 best_slip = slip1
                 best_util = util
                 best_depsM = dM.copy()
@@ -995,6 +1056,8 @@ def integrate_kernel(
                 break
             if it >= newton_max_iter:
                 return ST_FAILED, NEWTON, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+            for a in range(N):
+                act[a] = slip1[a] - slip0[a] > 0.0
             _C, _cfe, _fb, A1, ae1 = tangent_kernel(
                 normals, s, t, w, c, sig_it, e_it, fe1, slip1, True, act
             )
@@ -1035,8 +1098,10 @@ def integrate_kernel(
         ds = best_ds
         e1 = best_e
         deps = best_deps
-        deps_chk = best_chk
         slip1 = best_slip
+        _prepare_end(best_sig, normals, s, t, c, work)
+        deps_chk = np.zeros((3, 3))
+        _start_quadrature_strain(e1, slip0, slip1, work, normals, s, t, w, c, deps_chk, acc)
         util = best_util
         depsM = best_depsM
         from_mandel3(sig0 + ds, sig1)
