@@ -41,7 +41,9 @@ def test_bench_smoke_writes_all_keys(tmp_path, capsys):
 
 
 def test_flop_count_scales_with_planes():
-    f37, text = bench.flop_per_tangent(37)
-    f21, _ = bench.flop_per_tangent(21)
+    f37, text = bench.flop_per_tangent(37, 28)
+    f21, _ = bench.flop_per_tangent(21, 16)
+    f37_elastic, _ = bench.flop_per_tangent(37, 0)
     assert f37 > f21 > 0
+    assert f37 > f37_elastic > 0
     assert "37 planes" in text

@@ -238,36 +238,40 @@ def peak_flops(machine: dict) -> tuple[float, str]:
 # Counted from the source of kernels.tangent_kernel as written (executed operations, not
 # the minimum), one FLOP per +, -, *, /, sqrt, hypot, log and pow (a transcendental costs
 # tens of cycles but is counted once), comparisons not counted. Per plane a:
-#   contact_forces: 3 tractions (3 mul + 2 add) + 3 dot3 (3 mul + 2 add) + 3 scale  = 33
-#   at_yield_kernel (active=None): contact_forces 33 + hypot 1 + plastic stiffness
-#       (l^2, G l^2, div, pow, mul: 5) + equilibrium sliding (div, mul, mul, sub, mul,
-#       div: 6) + tests (1e-12 fn, slip (1 - rtol): 3)                                = 48
-#   tangent loop: hypot 1; k_n, k_t, k_p 3 x 5 = 15; 1e-12 fn 1; eta 1; D 1;
-#       slip_eq 3; dS_dT 4; dS_dfn 8; dS_dtan 4; b 4; g 4; Dl 3 div + 9 fma (18);
-#       Dg = R Dl R^T as written: 9 entries x 9 terms x (2 mul + 1 add) = 243;
-#       Rb 3 dot3 (15) + Rbh 3 x 2 mul (6); fglob 3 x (3 mul + 2 add) = 15;
-#       dd_de 3 x (dot3 5 + 4) = 27                                                = 403
-#   reductions over planes: A 81 entries x (3 mul + 1 add) = 324; the k_p pressure term
-#       9 x 3 x (2 mul + 1 add) = 81; a_e 9 x (2 mul + 1 add) = 27                  = 432
-# Fixed (per evaluation): p, xi, tan_p, e_c and the scalar couplings ~ 30; scaling of A
-# 81; Mandel form 36 x 7 = 252; a_e symmetrised 18 + Mandel 6; feedback 5; C 36 x 2 + 6
-# x 2 = 84; c_fe 6 x 4 = 24                                                      ~= 500
+#   contact forces: 3 tractions (3 mul + 2 add) + 3 dot3 (3 mul + 2 add) + 3 scale  = 33
+#   T (hypot) 1; the (s3) factor (l^2, G l^2, div, pow) 4; k_n, k_t, k_p 3         = 8
+#   _on_hardening_curve (active=None): hypot 1, 1e-12 f_n 1, factor 4, k_p 1,
+#       equilibrium sliding 5, slip (1 - rtol) 2                                   = 14
+#   1e-12 f_n 1; 1/k_n, 1/k_t 2; w/k_t 1; second moment 6 x 3 = 18; m = N n 15;
+#       w (1/k_n - 1/k_t) 2; fourth moment 21 x 2 + 6 = 48; (fn/kn, fs/kt, ft/kt) 3 = 90
+#   dd/de: R x 3 x 5 = 15, N (R x) 15, w beta 1, a_e sum 6 x 2 = 12                = 43
+#   sliding planes only: eta, D, slip_eq 3, k_p D^2 2, dS_dT 2, dS_dfn 6, dS_dtan 2,
+#       b 4, g 4, R b 15, R g 15, N R b 15, N R g 15, rank-one 6 + 36 x 2 = 78,
+#       g.f 5, x += b g.f 6, h terms 4, pressure sum 12, a_e sum 12                = 202
+# Fixed (per evaluation): p, xi, tan_p, e_c and the scalar couplings ~ 30; A from the
+# moments 36 x 10 = 360 + the pressure column 36; a_e scaling 6; feedback 3; C 36 x 2 +
+# 6 x 2 = 84; c_fe 6 x 4 = 24                                                    ~= 550
 _FLOP_PER_PLANE = {
     "contact_forces": 33,
-    "at_yield": 48,
-    "plane_loop": 403,
-    "reductions": 432,
+    "stiffnesses": 8,
+    "at_yield": 14,
+    "moments": 90,
+    "void_ratio_part": 43,
 }
-_FLOP_FIXED = 500
+_FLOP_PER_SLIDING_PLANE = 202
+_FLOP_FIXED = 550
 
 
-def flop_per_tangent(n_planes: int) -> tuple[int, str]:
+def flop_per_tangent(n_planes: int, n_sliding: int) -> tuple[int, str]:
+    """FLOPs of one ``kernels.tangent_kernel`` evaluation with ``n_sliding`` of its
+    ``n_planes`` planes sliding (the count is the comment above)."""
     per_plane = sum(_FLOP_PER_PLANE.values())
-    total = n_planes * per_plane + _FLOP_FIXED
+    total = n_planes * per_plane + n_sliding * _FLOP_PER_SLIDING_PLANE + _FLOP_FIXED
     terms = " + ".join(f"{k} {v}" for k, v in _FLOP_PER_PLANE.items())
     text = (
-        f"per plane ({terms}) = {per_plane} FLOP; x {n_planes} planes + {_FLOP_FIXED} "
-        f"fixed = {total} FLOP (operations as executed by kernels.tangent_kernel with "
+        f"per plane ({terms}) = {per_plane} FLOP x {n_planes} planes + "
+        f"{_FLOP_PER_SLIDING_PLANE} per sliding plane x {n_sliding} + {_FLOP_FIXED} fixed "
+        f"= {total} FLOP (operations as executed by kernels.tangent_kernel with "
         "active=None, one per + - * / sqrt hypot log pow; see the comment in bench.py)"
     )
     return total, text
@@ -912,7 +916,7 @@ def run_bench(
             res[k] = None
     else:
         res.update(measure_startup())
-    flop, why = flop_per_tangent(res["tangent_planes"])
+    flop, why = flop_per_tangent(res["tangent_planes"], res["tangent_active_planes"])
     peak, peak_note = peak_flops(res["machine"])
     res["flop_per_tangent"] = flop
     res["flop_per_tangent_derivation"] = why
