@@ -553,18 +553,18 @@ def at_yield_kernel(normals, s, t, c, sigma, e, slip, rtol):
     tan_p = interlocking_friction(e, p, c)
     out = np.zeros(N, dtype=np.bool_)
     for a in range(N):
-        out[a] = _on_hardening_curve(fn[a], fs[a], ft[a], slip[a], tan_p, c, rtol)
+        kp = plastic_stiffness(hertz_mindlin_ratio(fn[a], c), c)
+        out[a] = _on_hardening_curve(shear_force(fs[a], ft[a]), fn[a], kp, slip[a], tan_p, rtol)
     return out
 
 
 @_jit
-def _on_hardening_curve(fn, fs, ft, slip, tan_p, c, rtol):
-    """Whether a plane sits on its hardening curve (its sliding is the equilibrium one)."""
-    T = shear_force(fs, ft)
+def _on_hardening_curve(T, fn, kp, slip, tan_p, rtol):
+    """Whether a plane with shear force T sits on its hardening curve (its sliding is the
+    equilibrium one, the inverse of (s6)): loading would make it slide."""
     if not (T > 1e-12 * fn and slip > 0.0):  # round-off shear (isotropic) is no shear
         return False
-    eq = equilibrium_sliding(T, fn, tan_p, plastic_stiffness(hertz_mindlin_ratio(fn, c), c))
-    return eq >= slip * (1.0 - rtol)
+    return equilibrium_sliding(T, fn, tan_p, kp) >= slip * (1.0 - rtol)
 
 
 @_jit
@@ -648,7 +648,7 @@ def tangent_kernel(normals, s, t, w, c, sigma, e, fe, slip, has_active, active_i
         if has_active:
             on = active_in[a]
         else:  # at_yield_kernel
-            on = _on_hardening_curve(fn, fs, ft, slip[a], tan_p, c, 1e-9)
+            on = _on_hardening_curve(T, fn, kp, slip[a], tan_p, 1e-9)
         act = on and (T > 1e-12 * fn)
         wa = w[a]
         ikn = 1.0 / kn
@@ -671,21 +671,23 @@ def tangent_kernel(normals, s, t, w, c, sigma, e, fe, slip, has_active, active_i
         x0 = fn * ikn
         x1 = fs * ikt
         x2 = ft * ikt
-        if act:
-            safeT = T if T > 0.0 else 1.0
-            eta = T / fn
+        if act:  # (T > 0 here) the gradient of the equilibrium sliding, inverse of (s6)
+            inv_T = 1.0 / T
+            inv_fn = 1.0 / fn
+            eta = T * inv_fn
             D = tan_p - eta
-            slip_eq = T * tan_p / (kp * D)
-            kD2 = kp * D * D
-            dS_dT = tan_p * tan_p / kD2
-            dS_dfn = -n_kp * slip_eq / fn - eta * eta * tan_p / kD2
-            dS_dtan = -T * eta / kD2
+            inv_kD = 1.0 / (kp * D)
+            inv_kD2 = inv_kD / D
+            slip_eq = T * tan_p * inv_kD
+            dS_dT = tan_p * tan_p * inv_kD2
+            dS_dfn = -n_kp * slip_eq * inv_fn - eta * eta * tan_p * inv_kD2
+            dS_dtan = -T * eta * inv_kD2
             b0 = dilatancy(T, fn, c[C_TAN_0])
-            b1 = fs / safeT
-            b2 = ft / safeT
+            b1 = fs * inv_T
+            b2 = ft * inv_T
             g0 = dS_dfn
-            g1 = dS_dT * fs / safeT
-            g2 = dS_dT * ft / safeT
+            g1 = dS_dT * b1
+            g2 = dS_dT * b2
             # R b and R g (global)
             rb0 = n0 * b0 + s[a, 0] * b1 + t[a, 0] * b2
             rb1 = n1 * b0 + s[a, 1] * b1 + t[a, 1] * b2
