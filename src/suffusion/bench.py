@@ -315,10 +315,15 @@ def measure_kernels(repeats: int, number_fast: int, number_ref: int) -> dict:
     none = np.zeros(n_planes, dtype=np.bool_)
     sig, slip = np.ascontiguousarray(st.sigma), np.ascontiguousarray(st.slip)
 
-    def kern():
-        kernels.tangent_kernel(n, s, t, w, c, sig, st.e, st.fe, slip, False, none)
+    # the kernel's own cost: called in a compiled loop (no Python dispatch, no boxing)
+    loop = _tangent_loop()
+    m = max(number_fast, 100)
+    loop(n, s, t, w, c, sig, st.e, st.fe, slip, none, 2)  # compile / load
 
-    out["tangent_fast_kernel_us"] = _best_us(kern, repeats, number_fast)
+    def kern():
+        loop(n, s, t, w, c, sig, st.e, st.fe, slip, none, m)
+
+    out["tangent_fast_kernel_us"] = _best_us(kern, repeats, 1) / m
     out["tangent_speedup"] = out["tangent_reference_us"] / out["tangent_fast_us"]
     # one stress-driven increment response (the inner void-ratio fixed point)
     sig1 = st.sigma * 1.001
@@ -351,6 +356,22 @@ def measure_kernels(repeats: int, number_fast: int, number_ref: int) -> dict:
         "objects around them (a frozen dataclass and three ndarrays) add ~0.5 kB"
     )
     return out
+
+
+def _tangent_loop():
+    """A compiled loop of m tangent evaluations (the kernel timed without Python)."""
+    import numba
+
+    from . import kernels
+
+    @numba.njit(cache=True)
+    def loop(n, s, t, w, c, sig, e, fe, slip, none, m):
+        acc = 0.0
+        for _ in range(m):
+            acc += kernels.tangent_kernel(n, s, t, w, c, sig, e, fe, slip, False, none)[2]
+        return acc
+
+    return loop
 
 
 def _kargs_yield(mp, st):
