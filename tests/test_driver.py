@@ -342,3 +342,27 @@ def test_undrained_peak_of_loose_sand_is_an_instability_not_a_plastic_limit():
     for ev in r.events_of("plastic_limit"):
         assert ev.state["utilisation"] >= 0.98
         assert ev.state["eps_a"] > inst.state["eps_a"] + 0.002
+
+
+def test_erosion_close_to_the_plastic_limit_integrates_to_the_cap():
+    """Erosion of a specimen sheared to eta = 0.9 (e0 = 0.40) creeps with utilisation
+    0.998 -> 0.9996 until the strain cap. A stress-driven increment's end void ratio is
+    found by a secant iteration; started from "no strain" instead of the tangent's
+    prediction it failed there, and the substeps shrank until the run failed
+    ("substeps") at fe = 0.245. The run must reach the cap on both backends."""
+    for backend in ("fast", "reference"):
+        prog = sf.Programme.from_dict(
+            {
+                "material": {"preset": "hicher2013_table1"},
+                "initial": {"p_kPa": 300.0, "e": 0.40},
+                "settings": {"backend": backend},
+                "steps": [
+                    {"kind": "drained_triaxial", "until": {"eta": 0.9, "event": "plastic_limit"}},
+                    {"kind": "erosion", "until": {"fe": 0.6, "event": "plastic_limit"}},
+                ],
+            }
+        )
+        res = sf.run(prog)
+        assert res.status == "cap_hit", (backend, res.status, [e.kind for e in res.events])
+        assert res.diagnostics[1]["substeps"] < 1000
+        assert res["fe"][-1] > 0.3

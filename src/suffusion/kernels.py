@@ -904,8 +904,8 @@ def integrate_kernel(
     newton_accept,
 ):
     """``MaterialPoint.integrate_safe`` of one increment ``P d sigma + Q d eps = r``,
-    ``d fe = dfe``, step by step as the Python path (stress-driven: P solve and the secant
-    response; otherwise the initial tangent and the joint 7x7 Newton on (d sigma, e1) of
+    ``d fe = dfe``, step by step as the Python path (the initial tangent; stress-driven:
+    P solve and the secant response; otherwise the joint 7x7 Newton on (d sigma, e1) of
     ``_solve_mixed`` with its best / stalled logic and damping of a failed trial), the
     same error estimate and step factor. Where the Python path would raise a
     floating-point error (under ``integrate_safe``'s errstate) or produce a non-finite
@@ -922,6 +922,11 @@ def integrate_kernel(
     z6 = np.zeros(6)
     z33 = np.zeros((3, 3))
     zN = np.zeros(N)
+    C0, cfe0, _fb0, A0, ae0 = tangent_kernel(
+        normals, s, t, w, c, sigma0, e0, fe0, slip0, False, np.zeros(N, dtype=np.bool_)
+    )
+    if not all_finite(A0):
+        return ST_FAILED, SINGULAR, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
     stress_driven = True
     for q in Q.flat:
         if q != 0.0:
@@ -935,9 +940,19 @@ def integrate_kernel(
     if stress_driven:
         if not gauss_solve(P, r, ds) or not all_finite(ds):
             return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+        if not (all_finite(C0) and all_finite(cfe0)):
+            return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+        tr_pred = 0.0
+        for I in range(3):
+            acc = 0.0
+            for J in range(6):
+                acc += C0[I, J] * ds[J]
+            tr_pred += acc + cfe0[I] * dfe
+        e_guess = (1.0 + e0) * (1.0 - tr_pred) * (1.0 - fe0) / (1.0 - fe1) - 1.0
+        if not math.isfinite(e_guess):
+            return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
         v = sig0 + ds
         from_mandel3(v, sig1)
-        # the void-ratio iteration starts from "no strain" (as the Python path)
         why, e1, deps, deps_chk, slip1, _act, util, _it = response_kernel(
             normals,
             s,
@@ -950,8 +965,8 @@ def integrate_kernel(
             slip0,
             sig1,
             fe1,
-            False,
-            0.0,
+            True,
+            e_guess,
             e_tol,
             e_max_iter,
         )
@@ -959,11 +974,6 @@ def integrate_kernel(
             return ST_FAILED, why, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
         to_mandel3(deps, depsM)
     else:
-        _C0, _cfe0, _fb0, A0, ae0 = tangent_kernel(
-            normals, s, t, w, c, sigma0, e0, fe0, slip0, False, np.zeros(N, dtype=np.bool_)
-        )
-        if not all_finite(A0):
-            return ST_FAILED, SINGULAR, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
         k = (1.0 + e0) * (1.0 - fe0) / (1.0 - fe1)
         J = np.empty((7, 7))
         rhs = np.empty(7)

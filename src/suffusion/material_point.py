@@ -150,21 +150,23 @@ class MaterialPoint:
         fe1 = state.fe + inc.dfe
         sig0 = to_mandel(state.sigma)
         p0 = max(float(np.trace(state.sigma)) / 3.0, 1.0)
+        tan0 = self._tangent(state, None)
+        if not np.all(np.isfinite(tan0.A)):
+            return self._failed(state, "singular")
         it = 0
         resid = 0.0
         if inc.stress_driven:
-            # the end void ratio's iteration starts from "no strain": a tangent-based
-            # first guess costs a tangent and saves no iteration (measured)
             ds = np.linalg.solve(inc.P, inc.r)
+            deps_pred = tan0.C @ ds + tan0.c_fe * inc.dfe
+            e_guess = (1.0 + state.e) * (1.0 - float(ISO_M @ deps_pred)) * (1.0 - state.fe) / (
+                1.0 - fe1
+            ) - 1.0
             sig1 = from_mandel(sig0 + ds)
-            resp = self._response(state, sig1, fe1, None, e_tol, e_max_iter)
+            resp = self._response(state, sig1, fe1, e_guess, e_tol, e_max_iter)
             if not resp.ok:
                 return self._failed(state, resp.reason)
             deps = to_mandel(resp.deps)
         else:
-            tan0 = self._tangent(state, None)
-            if not np.all(np.isfinite(tan0.A)):
-                return self._failed(state, "singular")
             out = self._solve_mixed(
                 state, inc, tan0, fe1, p0, newton_tol, newton_max_iter, newton_accept
             )
