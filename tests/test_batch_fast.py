@@ -15,6 +15,7 @@ from suffusion.batch_fast import (
     run_batch_compact,
 )
 from suffusion.bench import erosion_programmes
+from suffusion.driver import run_programme
 
 RTOL = 1e-8
 
@@ -94,6 +95,9 @@ def _python_compact(res, n_steps):
         tgt = {"instability": inst, "plastic_limit": lim}.get(ev.kind)
         if tgt is not None:
             tgt[ev.step - 1] = [ev.state[k] for k in ROW_KEYS]
+        elif ev.kind == "numerical_failure" and ev.message.startswith("substep failed"):
+            # the end row of a failed step is the state it failed at (not a written row)
+            end[ev.step - 1] = [ev.state[k] for k in ROW_KEYS]
     return end, inst, lim
 
 
@@ -101,7 +105,7 @@ def _check_agreement(progs):
     br = run_batch_compact(progs)
     seen = set()
     for i, p in enumerate(progs):
-        res = sf.run(p)
+        res = run_programme(p, _compiled=False)  # the Python loop, not the same kernel
         m = len(res.diagnostics)
         assert STATUSES[br.status[i]] == res.status, i
         assert [OUTCOMES[k] for k in br.outcome[i, :m]] == [d["outcome"] for d in res.diagnostics]

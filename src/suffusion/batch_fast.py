@@ -1,4 +1,5 @@
-"""A compiled batch path: N material points integrated in one parallel Numba call.
+"""A compiled driver: N material points integrated in one parallel Numba call, or one
+point with its whole history.
 
 :func:`run_batch_compact` runs programmes made of the step kinds ``isotropic``,
 ``constant_q``, ``drained_triaxial`` and ``erosion`` (fast backend, total-form
@@ -17,6 +18,14 @@ the 8 values of :data:`ROW_KEYS`. A programme using anything else (another step 
 target this path does not evaluate, the reference backend, the rate form) is rejected
 with a :class:`~suffusion.errors.ProgrammeError` naming it, so that the caller can fall
 back to :func:`suffusion.batch.run_batch`.
+
+:func:`run_history` runs one programme through the same compiled ``_run_point`` with its
+``record`` flag set: it also returns every row the driver makes (the state, the increment
+that led to it, its utilisation), every operation the driver does on its result (add a
+row, remove the last one, add an event: kind and message code) in order, with the step's
+diagnostics so far, and the state of a numerical failure. The driver's
+:func:`~suffusion.driver.run_programme` builds its :class:`~suffusion.result.Result` from
+that history with its own row and message functions: the same result as its Python loop.
 """
 
 from __future__ import annotations
@@ -26,6 +35,7 @@ import io
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -34,7 +44,7 @@ from . import kernels as K
 from . import model as ref
 from .errors import ProgrammeError, SettingsError
 from .programme import Programme
-from .rules import get_rule
+from .rules import IntegrationRule, get_rule
 
 __all__ = [
     "BatchResult",
@@ -43,6 +53,8 @@ __all__ = [
     "OUTCOMES",
     "run_batch_compact",
     "check_supported",
+    "run_history",
+    "History",
 ]
 
 KPA = 1.0e3
@@ -87,7 +99,25 @@ NF = 10
 I_NEWTON_MAX, I_E_MAX, I_MAX_SUB = range(3)
 NI = 3
 
+# the history of one point (record mode of _run_point)
+#: columns of a history row: the state, the increment that led to it, its utilisation
+H_SIG, H_EPS, H_E, H_FE, H_DSIG, H_DEPS, H_HASD, H_UTIL, H_STEP = 0, 9, 18, 19, 20, 29, 38, 39, 40
+NH = 41
+#: columns of an operation (ints; the floats max_residual, min_h in a second array)
+X_CODE, X_STEP, X_REC, X_EVENT, X_DETAIL, X_SUBSTEPS, X_REJECTED, X_ITERATIONS = range(8)
+NX = 8
+#: operation codes: result.add_row, result.rows.pop, result.add_event, end of a step
+OP_ROW, OP_POP, OP_EVENT, OP_END = range(1, 5)
+#: event codes (the driver's event kind and message)
+EV_TARGET, EV_TARGET_END, EV_INSTABILITY, EV_LIMIT_FAIL, EV_LIMIT_STALL = range(5)
+EV_NUMFAIL, EV_CAP_INC, EV_CAP_EPS, EV_CAP_FE = range(5, 9)
+#: the failure state vector: sigma, eps (row-major), e, fe, dt, slip
+FS_SIG, FS_EPS, FS_E, FS_FE, FS_DT, FS_SLIP = 0, 9, 18, 19, 20, 21
+
 _pjit = numba.njit(cache=True, nogil=True)
+# small wrappers inlined where they are called (Numba IR): one less compiled layer over
+# the substep kernel, each of which would be optimised again (cold compile time)
+_ijit = numba.njit(cache=True, nogil=True, inline="always")
 
 
 @_pjit
@@ -169,7 +199,7 @@ def _lowest_eig(a):
     return q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
 
 
-@_pjit
+@_ijit
 def _advance(normals, s, t, w, c, sig, eps, e, fe, slip, P, Q, r, dfe_dt, dt, h, fs, ints):
     """driver._advance: integrate dt from a state (h not kept); the state if it fails.
     Returns (fail, n, sig, eps, e, fe, slip, h_next, arrays...)."""
@@ -181,7 +211,7 @@ def _advance(normals, s, t, w, c, sig, eps, e, fe, slip, P, Q, r, dfe_dt, dt, h,
     return out
 
 
-@_pjit
+@_ijit
 def _end_of(out, sig, eps, e, fe, slip):
     """The state an increment ended at (its last accepted substep, or the start)."""
     n = out[1]
@@ -197,15 +227,31 @@ def _end_of(out, sig, eps, e, fe, slip):
 
 
 @_pjit
-def _advance_part(normals, s, t, w, c, sig, eps, e, fe, slip, P, Q, r, dfe_dt, dt, fs, ints):
+def _acc(out, sti, stf):
+    """Add the stats of one substep-kernel call as driver._Integrator.integrate does:
+    substeps, rejected, iterations summed (sti); max_residual by max, min_h by min (stf),
+    with Python's max/min semantics (the new value only if strictly beyond)."""
+    sti[0] += out[1]
+    sti[1] += out[12]
+    sti[2] += out[13]
+    if out[14] > stf[0]:
+        stf[0] = out[14]
+    if out[15] < stf[1]:
+        stf[1] = out[15]
+
+
+@_ijit
+def _advance_part(
+    normals, s, t, w, c, sig, eps, e, fe, slip, P, Q, r, dfe_dt, dt, fs, ints, sti, stf
+):
     """driver._advance(..., h0=1.0): integrate a part of an increment (to place an event
     or a target) from a state, starting with a whole span; the start state if it fails.
-    Returns (accepted substeps, sig, eps, e, fe, slip)."""
+    Adds the call's stats to (sti, stf). Returns (sig, eps, e, fe, slip)."""
     out = _advance(normals, s, t, w, c, sig, eps, e, fe, slip, P, Q, r, dfe_dt, dt, 1.0, fs, ints)
+    _acc(out, sti, stf)
     if out[0] != 0:
-        return out[1], sig, eps, e, fe, slip
-    sig1, eps1, e1, fe1, slip1 = _end_of(out, sig, eps, e, fe, slip)
-    return out[1], sig1, eps1, e1, fe1, slip1
+        return sig, eps, e, fe, slip
+    return _end_of(out, sig, eps, e, fe, slip)
 
 
 @_pjit
@@ -215,23 +261,86 @@ def _store(dst, src):
 
 
 @_pjit
+def _grow(a, n):
+    """A copy of ``a`` with room for n rows along the first axis."""
+    b = np.empty((n,) + a.shape[1:], dtype=a.dtype)
+    b[: a.shape[0]] = a
+    return b
+
+
+@_pjit
+def _h_row(hist, n, normals, s, t, c, step, sig, eps, e, fe, psig, peps, has_d):
+    """Record a row the driver makes (make_row): the state, its utilisation and, if
+    has_d, the increment (sig - psig, eps - peps). Returns (hist, its index)."""
+    if n >= hist.shape[0]:
+        hist = _grow(hist, 2 * hist.shape[0])
+    for a in range(3):
+        for b in range(3):
+            hist[n, H_SIG + 3 * a + b] = sig[a, b]
+            hist[n, H_EPS + 3 * a + b] = eps[a, b]
+            hist[n, H_DSIG + 3 * a + b] = sig[a, b] - psig[a, b] if has_d else 0.0
+            hist[n, H_DEPS + 3 * a + b] = eps[a, b] - peps[a, b] if has_d else 0.0
+    hist[n, H_E] = e
+    hist[n, H_FE] = fe
+    hist[n, H_HASD] = 1.0 if has_d else 0.0
+    hist[n, H_UTIL] = _utilisation(normals, s, t, c, sig, e)
+    hist[n, H_STEP] = step
+    return hist, n
+
+
+@_pjit
+def _h_op(ops, opsf, n, code, step, rec, ev, detail, sti, stf):
+    """Record an operation of the driver on the result (add_row, rows.pop, add_event, the
+    end of a step) with the step's stats so far. Returns (ops, opsf, n + 1)."""
+    if n >= ops.shape[0]:
+        ops = _grow(ops, 2 * ops.shape[0])
+        opsf = _grow(opsf, 2 * opsf.shape[0])
+    ops[n, X_CODE] = code
+    ops[n, X_STEP] = step
+    ops[n, X_REC] = rec
+    ops[n, X_EVENT] = ev
+    ops[n, X_DETAIL] = detail
+    ops[n, X_SUBSTEPS] = sti[0]
+    ops[n, X_REJECTED] = sti[1]
+    ops[n, X_ITERATIONS] = sti[2]
+    opsf[n, 0] = stf[0]
+    opsf[n, 1] = stf[1]
+    return ops, opsf, n + 1
+
+
+@_pjit
 def _run_point(
     normals, s, t, w, c, fs, ints,
     sig0, e0, fe0, slip0,
     n_steps, kind, direction, increment, max_inc, stop_instab, stop_limit,
     has_until, until_val, n_targ, targ_key,
     outcome, end_row, instab_flag, instab_row, limit_flag, limit_row, n_incs, n_substeps,
+    record,
 ):  # fmt: skip
-    """run_programme + _run_step for one point. Returns (status, invalid_reason, fail
-    reason code); writes the per-step arrays."""
+    """run_programme + _run_step for one point; writes the per-step arrays.
+
+    With ``record``, also the history: every row the driver makes (``hist``, of which
+    row 0 stands for the initial row, made by the caller) and every operation on the
+    result (``ops``, ``opsf``: code, step, row index, event kind and detail, and the
+    step's stats so far), and the state and dt of a numerical failure (``fstate``).
+    Returns (status, invalid_reason, fail reason code, hist, n_hist, ops, opsf, n_ops,
+    fstate)."""
     N = normals.shape[0]
+    cap = 64 if record else 1
+    hist = np.zeros((cap, NH))
+    ops = np.zeros((cap, NX), dtype=np.int64)
+    opsf = np.zeros((cap, 2))
+    fstate = np.zeros(FS_SLIP + N)
+    nh = 1  # row 0: the initial row
+    no = 0
+    cur = 0  # the history row of the current row
     sig = sig0.copy()
     eps = np.zeros((3, 3))
     e = e0
     fe = fe0
     slip = slip0.copy()
     if _utilisation(normals, s, t, c, sig, e) >= 1.0:
-        return S_INVALID, 1, 0
+        return S_INVALID, 1, 0, hist, nh, ops, opsf, no, fstate
     h = 1.0
     row = np.empty(NROW)
     _row(sig, eps, e, fe, 0.0, False, row)
@@ -239,15 +348,24 @@ def _run_point(
     row_b = np.empty(NROW)
     best_row = np.empty(NROW)
     ev = np.empty(NROW)
-    start_sign = np.zeros(3)
+    start_sign = np.zeros(targ_key.shape[1])
     P = np.zeros((6, 6))
     Q = np.zeros((6, 6))
     r = np.zeros(6)
     pr_sig = np.zeros((3, 3))
     pr_eps = np.zeros((3, 3))
     pr_slip = np.zeros(N)
+    sti = np.zeros(3, dtype=np.int64)  # substeps, rejected, iterations of the step
+    stf = np.zeros(2)  # max_residual, min_h of the step
+    status = S_COMPLETED
+    invalid = 0
+    fail_code = 0
     for i in range(n_steps):
         k = kind[i]
+        step = i + 1
+        sti[:] = 0
+        stf[0] = 0.0
+        stf[1] = 1.0
         # ---- step_control
         P[:, :] = 0.0
         Q[:, :] = 0.0
@@ -296,19 +414,22 @@ def _run_point(
                             continue
                         s1 = 1.0 if d > 0 else -1.0
                         if sg != 0.0 and s1 != sg:
-                            outcome[i] = O_INVALID
-                            return S_INVALID, 2, 0
+                            invalid = 2
+                            break
                         sg = s1
                 sign = 1.0 if sg == 0.0 else sg
             r[2] = sign
         is_cq = k == K_CQ
         base_p = ((sig[0, 0] + sig[1, 1]) + sig[2, 2]) / 3.0
         # stress-driven steps: the p target must leave every principal stress > 0
-        if (not strain_driven) and t_key == R_P and has_until[i, R_P]:
+        if invalid == 0 and (not strain_driven) and t_key == R_P and has_until[i, R_P]:
             dp = (until_val[i, R_P] - row[R_P]) * KPA
             if _lowest_eig(sig) + dp <= 0.0:
-                outcome[i] = O_INVALID
-                return S_INVALID, 3, 0
+                invalid = 3
+        if invalid != 0:
+            outcome[i] = O_INVALID
+            status = S_INVALID
+            break
         t0 = row[t_key]
         has_end = has_until[i, t_key]
         t_end = until_val[i, t_key]
@@ -344,8 +465,10 @@ def _run_point(
         best_val = 0.0
         best_sig = sig.copy()
         best_e = e
+        best_rec = cur
         tt = t0
         n_inc = 0
+        n_rows = 0  # rows this step has in the result (driver: rows[-1]["step"] == step)
         instab_seen = False
         pr_has = False
         pr_ta = 0.0
@@ -353,10 +476,13 @@ def _run_point(
         pr_nrm = 0.0
         pr_e = 0.0
         pr_fe = 0.0
-        n_sub = 0
         while res == O_NONE:
             if n_inc >= max_inc[i]:
                 res = O_CAP
+                if record:
+                    ops, opsf, no = _h_op(
+                        ops, opsf, no, OP_EVENT, step, cur, EV_CAP_INC, 0, sti, stf
+                    )
                 break
             dt = increment[i]
             last = False
@@ -373,10 +499,10 @@ def _run_point(
             out = _advance(
                 normals, s, t, w, c, sig, eps, e, fe, slip, P, Q, r, dfe_dt, dt, h, fs, ints
             )
+            _acc(out, sti, stf)
             fail = out[0]
             nrec = out[1]
             h = out[11]
-            n_sub += nrec
             nsig, neps, ne, nfe, nslip = _end_of(out, sig, eps, e, fe, slip)
             tau0 = abs(tt - t0)
             if stress_changes and not instab_seen:
@@ -423,16 +549,32 @@ def _run_point(
                         pr_slip.copy(),
                     )
                     if tau_on > pr_ta:
-                        n2, osig, oeps, oe, ofe, oslip = _advance_part(
+                        osig, oeps, oe, ofe, oslip = _advance_part(
                             normals, s, t, w, c, osig, oeps, oe, ofe, oslip,
-                            P, Q, r, dfe_dt, tau_on - pr_ta, fs, ints,
+                            P, Q, r, dfe_dt, tau_on - pr_ta, fs, ints, sti, stf,
                         )  # fmt: skip
-                        n_sub += n2
                     _row(osig, oeps, oe, ofe, base_p, is_cq, ev)
                     _store(instab_row[i], ev)
                     instab_flag[i] = True
                     instab_seen = True
+                    hx = cur
+                    if record:
+                        hist, hx = _h_row(
+                            hist, nh, normals, s, t, c, step, osig, oeps, oe, ofe,
+                            osig, oeps, False,
+                        )  # fmt: skip
+                        nh += 1
+                        ops, opsf, no = _h_op(
+                            ops, opsf, no, OP_EVENT, step, hx, EV_INSTABILITY, 0, sti, stf
+                        )
                     if stop_instab[i]:
+                        if record:
+                            if tau_on < tau0 and n_rows > 0:
+                                ops, opsf, no = _h_op(
+                                    ops, opsf, no, OP_POP, step, hx, 0, 0, sti, stf
+                                )
+                            ops, opsf, no = _h_op(ops, opsf, no, OP_ROW, step, hx, 0, 0, sti, stf)
+                            cur = hx
                         sig, eps, e, fe, slip = osig, oeps, oe, ofe, oslip
                         _store(row, ev)
                         res = O_EVENT
@@ -445,18 +587,44 @@ def _run_point(
                 ):
                     if nrec > 0:
                         _row(nsig, neps, ne, nfe, base_p, is_cq, row)
+                        if record:
+                            hist, cur = _h_row(
+                                hist, nh, normals, s, t, c, step, nsig, neps, ne, nfe,
+                                nsig, neps, False,
+                            )  # fmt: skip
+                            nh += 1
+                            ops, opsf, no = _h_op(ops, opsf, no, OP_ROW, step, cur, 0, 0, sti, stf)
+                    if record:
+                        ops, opsf, no = _h_op(
+                            ops, opsf, no, OP_EVENT, step, cur, EV_LIMIT_FAIL, fail, sti, stf
+                        )
                     _store(limit_row[i], row)
                     limit_flag[i] = True
                     sig, eps, e, fe, slip = nsig, neps, ne, nfe, nslip
                     res = O_EVENT if stop_limit[i] else O_PLASTIC
                     break
                 _row(nsig, neps, ne, nfe, base_p, is_cq, row)
+                if record:
+                    hist, cur = _h_row(
+                        hist, nh, normals, s, t, c, step, nsig, neps, ne, nfe,
+                        nsig, neps, False,
+                    )  # fmt: skip
+                    nh += 1
+                    ops, opsf, no = _h_op(
+                        ops, opsf, no, OP_EVENT, step, cur, EV_NUMFAIL, fail, sti, stf
+                    )
+                    for a in range(3):
+                        for b in range(3):
+                            fstate[FS_SIG + 3 * a + b] = nsig[a, b]
+                            fstate[FS_EPS + 3 * a + b] = neps[a, b]
+                    fstate[FS_E] = ne
+                    fstate[FS_FE] = nfe
+                    fstate[FS_DT] = dt
+                    fstate[FS_SLIP:] = nslip
                 sig, eps, e, fe, slip = nsig, neps, ne, nfe, nslip
-                outcome[i] = O_FAILED
-                _store(end_row[i], row)
-                n_incs[i] = n_inc
-                n_substeps[i] = n_sub
-                return S_FAILED, 0, fail
+                fail_code = fail
+                res = O_FAILED
+                break
             psig, peps, pe, pfe, pslip = sig, eps, e, fe, slip
             sig, eps, e, fe, slip = nsig, neps, ne, nfe, nslip
             tt = tt + sign * dt
@@ -508,11 +676,10 @@ def _run_point(
                         cc = 0.5 * (a + b)
                     if not (a < cc < b):
                         cc = 0.5 * (a + b)
-                    nc, csig, ceps, ce, cfe, cslip = _advance_part(
+                    csig, ceps, ce, cfe, cslip = _advance_part(
                         normals, s, t, w, c, xsig, xeps, xe, xfe, xslip,
-                        P, Q, r, dfe_dt, span * cc, fs, ints,
+                        P, Q, r, dfe_dt, span * cc, fs, ints, sti, stf,
                     )  # fmt: skip
-                    n_sub += nc
                     _row(csig, ceps, ce, cfe, base_p, is_cq, row_b)
                     fc = row_b[key] - target
                     if _sign(fc) == _sign(fb):
@@ -531,8 +698,24 @@ def _run_point(
                     _store(row, row_b)
                     if abs(fc) <= tol:
                         break
+                if record:
+                    hist, cur = _h_row(
+                        hist, nh, normals, s, t, c, step, sig, eps, e, fe, psig, peps, True
+                    )
+                    nh += 1
+                    ops, opsf, no = _h_op(ops, opsf, no, OP_ROW, step, cur, 0, 0, sti, stf)
+                    ops, opsf, no = _h_op(
+                        ops, opsf, no, OP_EVENT, step, cur, EV_TARGET, hit, sti, stf
+                    )
                 res = O_TARGET
                 break
+            if record:
+                hist, cur = _h_row(
+                    hist, nh, normals, s, t, c, step, sig, eps, e, fe, psig, peps, True
+                )
+                nh += 1
+                ops, opsf, no = _h_op(ops, opsf, no, OP_ROW, step, cur, 0, 0, sti, stf)
+            n_rows += 1
             # plastic limit of strain-driven steps
             if limit_key >= 0:
                 val = row[limit_key] * toward
@@ -543,36 +726,56 @@ def _run_point(
                     _store(best_row, row)
                     best_sig = sig.copy()
                     best_e = e
+                    best_rec = cur
                 if not has_first:
                     has_first = True
                     first_rate = rate
                 elif first_rate > 0 and rate <= fs[F_LIMIT_MOD] * first_rate:
                     if _utilisation(normals, s, t, c, sig, e) >= fs[F_LIMIT_UTIL]:
+                        ev_rec = cur
                         if _utilisation(normals, s, t, c, best_sig, best_e) >= fs[F_LIMIT_UTIL]:
                             _store(limit_row[i], best_row)
+                            ev_rec = best_rec
                         else:
                             _store(limit_row[i], row)
                         limit_flag[i] = True
+                        if record:
+                            ops, opsf, no = _h_op(
+                                ops, opsf, no, OP_EVENT, step, ev_rec, EV_LIMIT_STALL,
+                                limit_key, sti, stf,
+                            )  # fmt: skip
                         res = O_EVENT if stop_limit[i] else O_PLASTIC
                         break
+            ev_code = -1
             if last:
                 res = O_TARGET
-                break
-            if abs(row[R_EPS_A]) > fs[F_EPS_CAP] or abs(row[R_EPS_V]) > fs[F_EPS_CAP]:
+                ev_code = EV_TARGET_END
+            elif abs(row[R_EPS_A]) > fs[F_EPS_CAP] or abs(row[R_EPS_V]) > fs[F_EPS_CAP]:
                 res = O_CAP
-                break
-            if k == K_EROSION and row[R_FE] > 0.99:
+                ev_code = EV_CAP_EPS
+            elif k == K_EROSION and row[R_FE] > 0.99:
                 res = O_CAP
+                ev_code = EV_CAP_FE
+            if ev_code >= 0:
+                if record:
+                    ops, opsf, no = _h_op(ops, opsf, no, OP_EVENT, step, cur, ev_code, 0, sti, stf)
                 break
         outcome[i] = res
         _store(end_row[i], row)
         n_incs[i] = n_inc
-        n_substeps[i] = n_sub
+        n_substeps[i] = sti[0]
+        if record:
+            ops, opsf, no = _h_op(ops, opsf, no, OP_END, step, cur, 0, res, sti, stf)
+        if res == O_FAILED:
+            status = S_FAILED
+            break
         if res == O_PLASTIC:
-            return S_PLASTIC, 0, 0
+            status = S_PLASTIC
+            break
         if res == O_CAP:
-            return S_CAP, 0, 0
-    return S_COMPLETED, 0, 0
+            status = S_CAP
+            break
+    return status, invalid, fail_code, hist, nh, ops, opsf, no, fstate
 
 
 @numba.njit(parallel=True, cache=True)
@@ -581,21 +784,24 @@ def batch_kernel(
     n_steps, kind, direction, increment, max_inc, stop_instab, stop_limit,
     has_until, until_val, n_targ, targ_key,
     status, invalid, fail_reason, outcome, end_row, instab_flag, instab_row,
-    limit_flag, limit_row, n_incs, n_substeps,
+    limit_flag, limit_row, n_incs, n_substeps, record,
 ):  # fmt: skip
-    """All points, in parallel over points (each independent: no shared accumulator)."""
+    """All points, in parallel over points (each independent: no shared accumulator).
+    ``record`` is False: passed as a variable, not a literal, so that _run_point has one
+    compiled version for the batch and for run_history (a second would double its
+    compile time)."""
     n = c.shape[0]
     for p in numba.prange(n):
-        st, inv, fr = _run_point(
+        res = _run_point(
             normals, s, t, w, c[p], fs[p], ints[p], sig0[p], e0[p], fe0[p], slip0[p],
             n_steps[p], kind[p], direction[p], increment[p], max_inc[p], stop_instab[p],
             stop_limit[p], has_until[p], until_val[p], n_targ[p], targ_key[p],
             outcome[p], end_row[p], instab_flag[p], instab_row[p], limit_flag[p],
-            limit_row[p], n_incs[p], n_substeps[p],
+            limit_row[p], n_incs[p], n_substeps[p], record,
         )  # fmt: skip
-        status[p] = st
-        invalid[p] = inv
-        fail_reason[p] = fr
+        status[p] = res[0]
+        invalid[p] = res[1]
+        fail_reason[p] = res[2]
 
 
 # ----------------------------------------------------------------------------------------
@@ -720,7 +926,10 @@ class BatchResult:
 _POSITIVE_WORDS = ("loading", "compression", "increase")
 
 
-def _pack(progs: list[Programme]):
+def _pack(progs: list[Programme], rule=None, points=None):
+    """The arrays _run_point reads, one row per programme. ``rule`` (default: that of
+    the first programme's settings) and ``points`` (per programme the model constants
+    and the initial state, default: from its material and initial state) may be given."""
     n = len(progs)
     S = max(len(p.steps) for p in progs)
     MT = max(1, max(len(st.until) for p in progs for st in p.steps))
@@ -730,7 +939,8 @@ def _pack(progs: list[Programme]):
     sig0 = np.zeros((n, 3, 3))
     e0 = np.empty(n)
     fe0 = np.empty(n)
-    rule = get_rule(progs[0].settings.rule)
+    if rule is None:
+        rule = get_rule(progs[0].settings.rule)
     slip0 = np.empty((n, rule.n_directions))
     n_steps = np.empty(n, dtype=np.int64)
     kind = np.zeros((n, S), dtype=np.int64)
@@ -747,7 +957,10 @@ def _pack(progs: list[Programme]):
     for i, prog in enumerate(progs):
         st = prog.settings
         mat = prog.material
-        cc = consts.get(mat)
+        if points is not None:
+            cc = (points[i][0], K.pack_constants(points[i][0]))
+        else:
+            cc = consts.get(mat)
         if cc is None:
             cobj = ref.Constants.from_material(mat)
             cc = consts[mat] = (cobj, K.pack_constants(cobj))
@@ -767,12 +980,19 @@ def _pack(progs: list[Programme]):
             st.eps_cap,
         )
         ints[i] = (st.newton_max_iter, st.e_max_iter, st.max_substeps)
-        sa, sr = prog.initial.stresses_kPa
-        sig = np.diag([sr, sr, sa]) * KPA
-        sig0[i] = sig
-        e0[i] = prog.initial.e
-        fe0[i] = prog.initial.fe
-        slip0[i] = ref.initial_state(sig, prog.initial.e, prog.initial.fe, rule, cc[0]).slip
+        if points is not None:
+            state = points[i][1]
+            sig0[i] = state.sigma
+            e0[i] = state.e
+            fe0[i] = state.fe
+            slip0[i] = state.slip
+        else:
+            sa, sr = prog.initial.stresses_kPa
+            sig = np.diag([sr, sr, sa]) * KPA
+            sig0[i] = sig
+            e0[i] = prog.initial.e
+            fe0[i] = prog.initial.fe
+            slip0[i] = ref.initial_state(sig, prog.initial.e, prog.initial.fe, rule, cc[0]).slip
         n_steps[i] = len(prog.steps)
         for j, step in enumerate(prog.steps):
             kind[i, j] = KINDS.index(step.kind)
@@ -800,6 +1020,55 @@ def _pack(progs: list[Programme]):
             n_targ[i, j] = m
     return (rule, c, fs, ints, sig0, e0, fe0, slip0, n_steps, kind, direction, increment,
             max_inc, stop_instab, stop_limit, has_until, until_val, n_targ, targ_key)  # fmt: skip
+
+
+class History(NamedTuple):
+    """The history of one programme from :func:`run_history` (see ``_run_point``).
+
+    ``status``, ``invalid_reason``, ``fail_reason`` codes as in :class:`BatchResult`;
+    ``outcome`` (S,) and ``end`` (S, 8) per step (the last row's :data:`ROW_KEYS` values
+    as the compiled loop computed them); ``rows`` (n, NH): every row the driver makes,
+    its state, increment and utilisation (``H_*`` columns; row 0 stands for the initial
+    row);
+    ``ops`` (m, NX) and ``ops_f`` (m, 2): the operations on the result in order (``X_*``
+    columns, ``OP_*`` and ``EV_*`` codes) with the step's stats so far (max_residual,
+    min_h in ``ops_f``); ``failure``: the state and dt of a numerical failure
+    (``FS_*``)."""
+
+    status: int
+    invalid_reason: int
+    fail_reason: int
+    outcome: np.ndarray
+    end: np.ndarray
+    rows: np.ndarray
+    ops: np.ndarray
+    ops_f: np.ndarray
+    failure: np.ndarray
+
+
+def run_history(
+    prog: Programme, rule: IntegrationRule, constants: ref.Constants, state: ref.State
+) -> History:
+    """Run ``prog`` from ``state`` (its initial state) on ``rule`` with the model
+    ``constants`` in one compiled call of the same ``_run_point`` as the batch, with
+    the history recorded; returns a :class:`History`. The caller checks the programme
+    first (:func:`check_supported`)."""
+    packed = _pack([prog], rule, [(constants, state)])
+    normals, s, t, w = K._rule_arrays(rule)
+    S = len(prog.steps)
+    outcome = np.zeros(S, dtype=np.int64)
+    end = np.full((S, NROW), np.nan)
+    res = _run_point(
+        normals, s, t, w, *(a[0] for a in packed[1:]),
+        outcome, end, np.zeros(S, dtype=np.bool_),
+        np.full((S, NROW), np.nan), np.zeros(S, dtype=np.bool_), np.full((S, NROW), np.nan),
+        np.zeros(S, dtype=np.int64), np.zeros(S, dtype=np.int64), True,
+    )  # fmt: skip
+    status, inv, fr, rows, n_rows, ops, ops_f, n_ops, failure = res
+    return History(
+        int(status), int(inv), int(fr), outcome, end, rows[:n_rows], ops[:n_ops],
+        ops_f[:n_ops], failure,
+    )  # fmt: skip
 
 
 def run_batch_compact(
@@ -870,7 +1139,7 @@ def run_batch_compact(
                 np.zeros((m, Sg), dtype=np.int64),
                 np.zeros((m, Sg), dtype=np.int64),
             ]
-            batch_kernel(normals, s, t, w, *packed[1:], *res)
+            batch_kernel(normals, s, t, w, *packed[1:], *res, False)
             ii = np.asarray(idx)
             out.status[ii] = res[0]
             out.invalid_reason[ii] = res[1]

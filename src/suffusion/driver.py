@@ -8,10 +8,18 @@ the relative difference between the second- and first-order strain estimates is 
 ``stol``, resize by ``0.9 sqrt(stol/err)``). Targets that are not the driving variable
 are hit by regula falsi on the last increment. The second-order work is evaluated on
 every substep; its first non-positive value (interpolated) is the onset of instability.
+
+With the fast backend, a programme of the step kinds isotropic, constant_q,
+drained_triaxial and erosion runs in one compiled call (the same algorithm re-stated in
+Numba: :func:`suffusion.batch_fast.run_history`); the result is built from its history
+by the functions the Python loop uses (:func:`suffusion.result.row_from_state`,
+:func:`_u_of`, :func:`_step_setup`, the event messages): the same result, bit for bit.
+Other programmes run in the Python loop (:func:`_run_step` per step).
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -248,12 +256,23 @@ def run_programme(
     programme: Programme,
     progress: Callable[[float], None] | None = None,
     mp: MaterialPoint | None = None,
+    *,
+    _compiled: bool | None = None,
 ) -> Result:
     """Run all steps of ``programme``; never raises for the material's own failure.
 
     The result's status is "completed", "plastic_limit" (reached before a target it was
     not told to stop at), "cap_hit" (a safety cap) or "failed" (numerical failure).
     Raises :class:`~suffusion.errors.ProgrammeError` for a step that cannot be set up.
+
+    With the fast backend and only the step kinds of :mod:`suffusion.batch_fast`, the
+    whole programme runs in one compiled call and the same result is built from its
+    history; ``progress`` (a fraction 0 to 1) is then called only at the start and end
+    of each step, once the compiled call has returned. Otherwise the steps run in
+    Python and ``progress`` is also called after each output increment. ``mp`` (default:
+    from the programme's material, rule and backend) gives the rule and constants.
+    ``_compiled`` is for tests: None chooses, False forces the Python loop, True the
+    compiled path (an error if it cannot be used).
     """
     s = programme.settings
     mat = programme.material
@@ -271,7 +290,30 @@ def run_programme(
         )
     row = row_from_state(state, 0, "initial", 0.0, None, None, 0.0, mp)
     result.add_row(row)
-    integ = _Integrator(mp, s)
+    compiled = _compiled_supported(programme, mp) if _compiled is None else _compiled
+    if compiled:
+        if _compiled and not _compiled_supported(programme, mp):
+            raise ValueError("_compiled=True: the compiled path does not support this run")
+        try:
+            _run_compiled(programme, mp, state, row, result, progress)
+        except _Mismatch as exc:
+            if _compiled:
+                raise
+            # never expected: the compiled history disagrees with the Python set-up
+            msg = f"compiled driver: {exc}; the programme is rerun in Python"
+            warnings.warn(msg, RuntimeWarning, stacklevel=2)
+            return run_programme(programme, progress, mp, _compiled=False)
+    else:
+        _run_python(programme, mp, state, row, result, progress)
+    if progress:
+        progress(1.0)
+    result.finalise()
+    return result
+
+
+def _run_python(programme, mp, state, row, result, progress) -> None:
+    """The steps of run_programme in Python (_run_step per step)."""
+    integ = _Integrator(mp, programme.settings)
     n_steps = len(programme.steps)
     for i_step, step in enumerate(programme.steps, start=1):
         try:
@@ -283,43 +325,68 @@ def run_programme(
         except FloatingPointError as exc:
             # a non-finite number reached a row: never write it; a numerical failure
             last = result.rows[-1] if result.rows else row
-            result.add_event(Event("numerical_failure", i_step, last, f"non-finite output: {exc}"))
+            result.add_event(Event("numerical_failure", i_step, last, _msg_nonfinite(exc)))
             status = (state, last, "failed")
         state, row, outcome = status
         result.diagnostics.append(dict(integ.stats, step=i_step, kind=step.kind, outcome=outcome))
         integ.reset_stats()
         if outcome not in ("target", "event"):
-            result.status = {"plastic_limit": "plastic_limit", "cap": "cap_hit"}.get(
-                outcome, "failed"
-            )
+            result.status = _STATUS_OF.get(outcome, "failed")
             break
     else:
         result.status = "completed"
-    if progress:
-        progress(1.0)
-    result.finalise()
-    return result
+
+
+# the result's status after a step that ends the run, by the step's outcome
+_STATUS_OF = {"plastic_limit": "plastic_limit", "cap": "cap_hit"}
+
+
+# the events' messages (shared by the Python loop and the compiled path)
+def _msg_target(key: str, value: float) -> str:
+    return f"{key} = {value:.6g}"
+
+
+def _msg_cap_increments(max_inc: int) -> str:
+    return f"max_increments = {max_inc}"
+
+
+def _msg_cap_eps(eps_cap: float) -> str:
+    return f"|eps_a| or |eps_v| > eps_cap = {eps_cap}"
+
+
+def _msg_limit(reason: str) -> str:
+    return f"no equilibrium beyond this state ({reason})"
+
+
+def _msg_stalled(key: str) -> str:
+    return f"{key} stopped rising: limit of the material"
+
+
+def _msg_failed(reason: str) -> str:
+    return f"substep failed: {reason}"
+
+
+def _msg_nonfinite(exc: Exception) -> str:
+    return f"non-finite output: {exc}"
+
+
+_MSG_INSTABILITY = "first non-positive second-order work"
+_MSG_CAP_FE = "fe > 0.99"
 
 
 def _u_of(step: Step, sig, base_p, base_q) -> float:
+    if step.kind not in ("undrained_triaxial", "constant_q"):
+        return 0.0
     tq = triaxial_quantities(sig, np.zeros((3, 3)))
     if step.kind == "undrained_triaxial":
         return ((tq["q"] - base_q) / 3.0 - (tq["p"] - base_p)) / KPA
-    if step.kind == "constant_q":
-        return -(tq["p"] - base_p) / KPA
-    return 0.0
+    return -(tq["p"] - base_p) / KPA
 
 
-def _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps):
-    s = integ.s
+def _step_setup(step: Step, i_step: int, state: State, row: dict, s: Settings) -> StepControl:
+    """The step's control; raises ProgrammeError for a step that cannot be set up (an
+    ambiguous direction, a p' target putting a principal stress in tension)."""
     ctrl = step_control(step, row, s)
-    tq0 = triaxial_quantities(state.sigma, state.eps)
-    base_p, base_q = tq0["p"], tq0["q"]
-
-    def make_row(st, t, d_sig, d_eps):
-        u = _u_of(step, st.sigma, base_p, base_q)
-        return row_from_state(st, i_step, step.kind, u, d_sig, d_eps, t, mp)
-
     # stress-driven steps: check the target is compressive before running
     if not ctrl.strain_driven and ctrl.t_name == "p_kPa" and "p_kPa" in step.until:
         dp = (step.until["p_kPa"] - row["p_kPa"]) * KPA
@@ -331,6 +398,19 @@ def _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps):
                 f"a p' at which every principal stress stays > 0 (the lowest would be "
                 f"{lowest / KPA:.4g} kPa: the soil carries no tension)",
             )
+    return ctrl
+
+
+def _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps):
+    s = integ.s
+    ctrl = _step_setup(step, i_step, state, row, s)
+    tq0 = triaxial_quantities(state.sigma, state.eps)
+    base_p, base_q = tq0["p"], tq0["q"]
+
+    def make_row(st, t, d_sig, d_eps):
+        u = _u_of(step, st.sigma, base_p, base_q)
+        return row_from_state(st, i_step, step.kind, u, d_sig, d_eps, t, mp)
+
     # the driving variable's own target
     t0 = row[ctrl.t_name] if ctrl.t_name != "time" else 0.0
     t_end = None
@@ -371,7 +451,7 @@ def _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps):
 
     while True:
         if n_inc >= max_inc:
-            result.add_event(Event("cap", i_step, row, f"max_increments = {max_inc}"))
+            result.add_event(Event("cap", i_step, row, _msg_cap_increments(max_inc)))
             return state, row, "cap"
         dt = ctrl.increment
         last = False
@@ -409,9 +489,7 @@ def _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps):
                 if tau_on > base[0]:
                     st_on = _advance(integ, base[3], ctrl, tau_on - base[0], h0=1.0)
                 ev_row = make_row(st_on, tau_on if ctrl.t_name == "time" else 0.0, None, None)
-                result.add_event(
-                    Event("instability", i_step, ev_row, "first non-positive second-order work")
-                )
+                result.add_event(Event("instability", i_step, ev_row, _MSG_INSTABILITY))
                 instab_seen = True
                 if stop_instab:
                     if tau_on < tau0 and result.rows and result.rows[-1]["step"] == i_step:
@@ -424,19 +502,10 @@ def _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps):
                 ev_row = row if not recs else make_row(new_state, 0.0, None, None)
                 if recs:
                     result.add_row(ev_row)
-                result.add_event(
-                    Event(
-                        "plastic_limit",
-                        i_step,
-                        ev_row,
-                        f"no equilibrium beyond this state ({reason})",
-                    )
-                )
+                result.add_event(Event("plastic_limit", i_step, ev_row, _msg_limit(reason)))
                 return new_state, ev_row, ("event" if stop_limit else "plastic_limit")
             ev_row = make_row(new_state, 0.0, None, None)
-            result.add_event(
-                Event("numerical_failure", i_step, ev_row, f"substep failed: {reason}")
-            )
+            result.add_event(Event("numerical_failure", i_step, ev_row, _msg_failed(reason)))
             result.failure = {
                 "step_index": i_step,
                 "state": new_state,
@@ -473,7 +542,7 @@ def _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps):
                 t0,
             )
             result.add_row(row)
-            result.add_event(Event("target", i_step, row, f"{hit} = {targets[hit]:.6g}"))
+            result.add_event(Event("target", i_step, row, _msg_target(hit, targets[hit])))
             return state, row, "target"
         result.add_row(row)
         emit_progress()
@@ -495,25 +564,16 @@ def _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps):
                 # a loose undrained test, with planes well inside it, is an instability, not
                 # a plastic limit): the limit is the best state reached, if it was at the limit
                 ev_row = best[2] if best[2]["utilisation"] >= s.limit_utilisation else row
-                result.add_event(
-                    Event(
-                        "plastic_limit",
-                        i_step,
-                        ev_row,
-                        f"{limit_key} stopped rising: limit of the material",
-                    )
-                )
+                result.add_event(Event("plastic_limit", i_step, ev_row, _msg_stalled(limit_key)))
                 return state, row, ("event" if stop_limit else "plastic_limit")
         if last:
-            result.add_event(Event("target", i_step, row, f"{ctrl.t_name} = {t_end:.6g}"))
+            result.add_event(Event("target", i_step, row, _msg_target(ctrl.t_name, t_end)))
             return state, row, "target"
         if abs(row["eps_a"]) > s.eps_cap or abs(row["eps_v"]) > s.eps_cap:
-            result.add_event(
-                Event("cap", i_step, row, f"|eps_a| or |eps_v| > eps_cap = {s.eps_cap}")
-            )
+            result.add_event(Event("cap", i_step, row, _msg_cap_eps(s.eps_cap)))
             return state, row, "cap"
         if ctrl.t_name == "fe" and row["fe"] > 0.99:
-            result.add_event(Event("cap", i_step, row, "fe > 0.99"))
+            result.add_event(Event("cap", i_step, row, _MSG_CAP_FE))
             return state, row, "cap"
 
 
@@ -577,3 +637,213 @@ def _locate(integ, st_prev, ctrl, dt, recs, key, target, sign0, make_row, t_prev
         if abs(fc) <= tol:
             break
     return best
+
+
+# ----------------------------------------------------------------------------------------
+# The compiled path: the whole programme in one call of batch_fast._run_point
+# ----------------------------------------------------------------------------------------
+
+_MP_UTILISATION = MaterialPoint.utilisation
+_NO_SLIP = np.zeros(0)
+
+
+class _Mismatch(Exception):
+    """The compiled history disagrees with the Python set-up of a step (never expected)."""
+
+
+def _compiled_supported(programme: Programme, mp: MaterialPoint) -> bool:
+    """Whether the compiled path runs this programme on this material point exactly as
+    the Python loop would: the fast backend on a plain MaterialPoint and only the step
+    kinds and targets of :func:`suffusion.batch_fast.check_supported`."""
+    if type(mp) is not MaterialPoint or mp.backend != "fast" or mp.constants.rate_form:
+        return False
+    if MaterialPoint.utilisation is not _MP_UTILISATION or "utilisation" in vars(mp):
+        return False  # replaced (e.g. by a test): only the Python loop would call it
+    from .batch_fast import check_supported
+
+    try:
+        check_supported(programme)
+    except ProgrammeError:
+        return False
+    return True
+
+
+def _stats_of(hist, k: int) -> dict:
+    """The step's diagnostics (as _Integrator.stats) recorded with operation k."""
+    from . import batch_fast as bf
+
+    op = hist.ops[k]
+    return {
+        "substeps": int(op[bf.X_SUBSTEPS]),
+        "rejected": int(op[bf.X_REJECTED]),
+        "iterations": int(op[bf.X_ITERATIONS]),
+        "max_residual": float(hist.ops_f[k, 0]),
+        "min_h": float(hist.ops_f[k, 1]),
+    }
+
+
+class _HistoryRows:
+    """The history's rows as the driver's states and increments (views, made once)."""
+
+    def __init__(self, hist):
+        from . import batch_fast as bf
+
+        h = hist.rows
+        self.sig = h[:, bf.H_SIG : bf.H_SIG + 9].reshape(-1, 3, 3)
+        self.eps = h[:, bf.H_EPS : bf.H_EPS + 9].reshape(-1, 3, 3)
+        self.d_sig = h[:, bf.H_DSIG : bf.H_DSIG + 9].reshape(-1, 3, 3)
+        self.d_eps = h[:, bf.H_DEPS : bf.H_DEPS + 9].reshape(-1, 3, 3)
+        self.e, self.fe = h[:, bf.H_E].tolist(), h[:, bf.H_FE].tolist()
+        self.has_d, self.util = h[:, bf.H_HASD].tolist(), h[:, bf.H_UTIL].tolist()
+        self.step = h[:, bf.H_STEP].tolist()
+
+    def state(self, i: int) -> State:
+        """The state of row i (sigma, eps, e, fe; no slip: a row needs none)."""
+        return State(self.sig[i], self.eps[i], self.e[i], self.fe[i], _NO_SLIP)
+
+
+class _StepRows:
+    """The rows of one step from the history, each made once by row_from_state (with
+    the recorded utilisation) and _u_of, as the Python loop's make_row."""
+
+    def __init__(self, hv: _HistoryRows, rows: dict, i_step: int, step: Step, state: State):
+        self.hv, self.rows, self.i_step, self.step = hv, rows, i_step, step
+        tq0 = triaxial_quantities(state.sigma, state.eps)
+        self.base_p, self.base_q = tq0["p"], tq0["q"]
+
+    def __call__(self, i: int) -> dict:
+        r = self.rows.get(i)
+        if r is None:
+            hv = self.hv
+            if hv.step[i] != self.i_step:
+                raise _Mismatch(f"row {i} of step {hv.step[i]:g} used in step {self.i_step}")
+            st = hv.state(i)
+            d_sig, d_eps = (hv.d_sig[i], hv.d_eps[i]) if hv.has_d[i] else (None, None)
+            u = _u_of(self.step, st.sigma, self.base_p, self.base_q)
+            r = row_from_state(
+                st, self.i_step, self.step.kind, u, d_sig, d_eps, 0.0, utilisation=hv.util[i]
+            )
+            self.rows[i] = r
+        return r
+
+
+def _event_of(hist, ev: int, detail: int, i_step: int, step: Step, ctrl: StepControl, s):
+    """(kind, message, failure) of a recorded event: failure is the result.failure of a
+    numerical failure, else None."""
+    from . import batch_fast as bf
+    from .kernels import LOOP_REASONS
+
+    if ev == bf.EV_TARGET:
+        key = [k for k in step.until if k != ctrl.t_name][detail]
+        return "target", _msg_target(key, step.until[key]), None
+    if ev == bf.EV_TARGET_END:
+        return "target", _msg_target(ctrl.t_name, step.until[ctrl.t_name]), None
+    if ev == bf.EV_INSTABILITY:
+        return "instability", _MSG_INSTABILITY, None
+    if ev == bf.EV_LIMIT_FAIL:
+        return "plastic_limit", _msg_limit(LOOP_REASONS[detail]), None
+    if ev == bf.EV_LIMIT_STALL:
+        return "plastic_limit", _msg_stalled(bf.ROW_KEYS[detail]), None
+    if ev == bf.EV_CAP_INC:
+        return "cap", _msg_cap_increments(step.max_increments or s.max_increments), None
+    if ev == bf.EV_CAP_EPS:
+        return "cap", _msg_cap_eps(s.eps_cap), None
+    if ev == bf.EV_CAP_FE:
+        return "cap", _MSG_CAP_FE, None
+    if ev == bf.EV_NUMFAIL:
+        f = hist.failure
+        state = State(
+            f[bf.FS_SIG : bf.FS_SIG + 9].reshape(3, 3).copy(),
+            f[bf.FS_EPS : bf.FS_EPS + 9].reshape(3, 3).copy(),
+            float(f[bf.FS_E]),
+            float(f[bf.FS_FE]),
+            f[bf.FS_SLIP :].copy(),
+            None,
+        )
+        reason = LOOP_REASONS[detail]
+        failure = {
+            "step_index": i_step,
+            "state": state,
+            "step": step,
+            "control": ctrl,
+            "dt": float(f[bf.FS_DT]),
+            "reason": reason,
+        }
+        return "numerical_failure", _msg_failed(reason), failure
+    raise _Mismatch(f"unknown event code {ev}")
+
+
+def _run_compiled(programme, mp, state, row, result, progress) -> None:
+    """The steps of run_programme in one compiled call (batch_fast.run_history), then
+    the result built from its history: the operations on the result (rows added and
+    removed, events) in the order of the Python loop, rows by row_from_state, the set-up
+    of each step (and its ProgrammeError) by _step_setup, a non-finite row as the loop
+    treats it, the diagnostics from the recorded stats."""
+    from . import batch_fast as bf
+
+    s = programme.settings
+    hist = bf.run_history(programme, mp.rule, mp.constants, state)
+    if hist.status == bf.S_INVALID and hist.invalid_reason == 1:
+        raise _Mismatch("initial state at the plastic limit")
+    n_steps = len(programme.steps)
+    rows: dict[int, dict] = {0: row}  # history row -> its row dict (made once)
+    states = {0: state}
+    hv = _HistoryRows(hist)
+    ops = hist.ops.tolist()  # Python ints: quicker to read one by one
+    k = 0  # the next operation
+    for i_step, step in enumerate(programme.steps, start=1):
+        if progress:
+            progress((i_step - 1) / n_steps)
+        try:
+            ctrl = _step_setup(step, i_step, state, row, s)
+        except ProgrammeError as exc:
+            result.finalise()
+            exc.partial_result = result  # the rows and events of the steps before this one
+            raise
+        if hist.outcome[i_step - 1] == bf.O_INVALID:
+            raise _Mismatch(f"step {i_step} set up in Python, not in the compiled path")
+        row_of = _StepRows(hv, rows, i_step, step, state)
+        outcome = None
+        try:
+            while outcome is None:
+                if k >= len(ops) or ops[k][bf.X_STEP] != i_step:
+                    raise _Mismatch(f"no end of step {i_step} in the history")
+                op = ops[k]
+                code, rec = op[bf.X_CODE], op[bf.X_REC]
+                k += 1
+                if code == bf.OP_ROW:
+                    result.add_row(row_of(rec))
+                elif code == bf.OP_POP:
+                    result.rows.pop()  # the onset lies before the last recorded row
+                elif code == bf.OP_EVENT:
+                    kind, msg, failure = _event_of(
+                        hist, op[bf.X_EVENT], op[bf.X_DETAIL], i_step, step, ctrl, s
+                    )
+                    result.add_event(Event(kind, i_step, row_of(rec), msg))
+                    if failure is not None:
+                        result.failure = failure
+                elif code == bf.OP_END:
+                    outcome = bf.OUTCOMES[op[bf.X_DETAIL]]
+                    row = row_of(rec)
+                    # the values the compiled loop decided on are those of the rows
+                    end = [row[key] for key in bf.ROW_KEYS]
+                    if not np.array_equal(end, hist.end[i_step - 1], equal_nan=True):
+                        raise _Mismatch(f"the compiled row values of step {i_step} differ")
+                    state = states[rec] if rec in states else hv.state(rec)
+                    states[rec] = state
+                else:
+                    raise _Mismatch(f"unknown operation code {code}")
+        except FloatingPointError as exc:
+            # a non-finite number reached a row: as the Python loop, a numerical failure
+            last = result.rows[-1] if result.rows else row
+            result.add_event(Event("numerical_failure", i_step, last, _msg_nonfinite(exc)))
+            outcome = "failed"
+        stats = _stats_of(hist, k - 1)  # with the end of the step, or the row that failed
+        result.diagnostics.append(dict(stats, step=i_step, kind=step.kind, outcome=outcome))
+        if progress:
+            progress(i_step / n_steps)
+        if outcome not in ("target", "event"):
+            result.status = _STATUS_OF.get(outcome, "failed")
+            break
+    else:
+        result.status = "completed"

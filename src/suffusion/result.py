@@ -74,9 +74,20 @@ UNITS = {
 
 
 def row_from_state(
-    state, step: int, kind: str, u_kPa: float, d_sig, d_eps, time: float, mp=None
+    state,
+    step: int,
+    kind: str,
+    u_kPa: float,
+    d_sig,
+    d_eps,
+    time: float,
+    mp=None,
+    utilisation: float | None = None,
 ) -> dict[str, Any]:
-    """One row of the table from a state (and the increment that led to it)."""
+    """One row of the table from a state (and the increment that led to it); the
+    utilisation is ``mp.utilisation(state)`` unless given (NaN without either)."""
+    if utilisation is None:
+        utilisation = mp.utilisation(state) if mp is not None else float("nan")
     tq = triaxial_quantities(state.sigma, state.eps)
     if d_sig is not None:
         ds, de = to_mandel(d_sig), to_mandel(d_eps)
@@ -103,7 +114,7 @@ def row_from_state(
         "d2W_kPa": d2w,
         "d2W_norm": d2w_n,
         "time": float(time),
-        "utilisation": mp.utilisation(state) if mp is not None else float("nan"),
+        "utilisation": utilisation,
     }
 
 
