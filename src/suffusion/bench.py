@@ -56,7 +56,13 @@ TARGETS = {
         "tangent_speedup",
         ">=",
         100.0,
-        "fast >= 100x the reference (one tangent evaluation)",
+        "fast >= 100x the reference (one tangent evaluation, through the Python API)",
+    ),
+    "fast_vs_reference_tangent_kernel": (
+        "tangent_kernel_speedup",
+        ">=",
+        100.0,
+        "fast >= 100x the reference (one tangent evaluation, the compiled kernel alone)",
     ),
     "triaxial_warm_ms": (
         "triaxial_fast_ms",
@@ -315,16 +321,34 @@ def measure_kernels(repeats: int, number_fast: int, number_ref: int) -> dict:
     none = np.zeros(n_planes, dtype=np.bool_)
     sig, slip = np.ascontiguousarray(st.sigma), np.ascontiguousarray(st.slip)
 
-    # the kernel's own cost: called in a compiled loop (no Python dispatch, no boxing)
-    loop = _tangent_loop()
+    # the kernels' own costs: called in a compiled loop (no Python dispatch, no boxing)
+    loop = _kernel_loop()
     m = max(number_fast, 100)
-    loop(n, s, t, w, c, sig, st.e, st.fe, slip, none, 2)  # compile / load
-
-    def kern():
-        loop(n, s, t, w, c, sig, st.e, st.fe, slip, none, m)
-
-    out["tangent_fast_kernel_us"] = _best_us(kern, repeats, 1) / m
+    sig1 = np.ascontiguousarray(st.sigma * 1.001)
+    act = np.ascontiguousarray(active)
+    P = np.zeros((6, 6))
+    Q = np.zeros((6, 6))
+    r = np.zeros(6)
+    P[0, 0] = P[1, 1] = P[3, 3] = P[4, 4] = P[5, 5] = 1.0
+    Q[2, 2] = 1.0
+    r[2] = 2e-5  # d eps_a = 2e-5 at constant lateral stress
+    Ps, Qs, rs = np.eye(6), np.zeros((6, 6)), np.zeros(6)
+    rs[2] = 1e3  # d sigma_a = 1 kPa
+    breakdown = {}
+    for k, name in enumerate(KERNEL_BREAKDOWN):
+        a = (P, Q, r) if k == 4 else (Ps, Qs, rs)
+        args = (k, n, s, t, w, c, sig, sig1, st.e, slip, none if k == 0 else act) + a
+        loop(*args, 2)  # compile / load
+        breakdown[name] = _best_us(lambda args=args: loop(*args, m), repeats, 1) / m
+    out["kernel_breakdown_us"] = breakdown
+    out["kernel_breakdown_note"] = (
+        "each kernel called m times in a compiled loop at the benchmark's sheared state: "
+        + "; ".join(f"{name}: code {k} of bench._kernel_loop" for k, name in
+                    enumerate(KERNEL_BREAKDOWN))
+    )  # fmt: skip
+    out["tangent_fast_kernel_us"] = breakdown["tangent"]
     out["tangent_speedup"] = out["tangent_reference_us"] / out["tangent_fast_us"]
+    out["tangent_kernel_speedup"] = out["tangent_reference_us"] / breakdown["tangent"]
     # one stress-driven increment response (the inner void-ratio fixed point)
     sig1 = st.sigma * 1.001
     e_guess = st.e * (1 - 1e-4)
@@ -358,20 +382,50 @@ def measure_kernels(repeats: int, number_fast: int, number_ref: int) -> dict:
     return out
 
 
-def _tangent_loop():
-    """A compiled loop of m tangent evaluations (the kernel timed without Python)."""
+def _kernel_loop():
+    """A compiled loop of m calls of one kernel (timed without Python's call overhead):
+    0 the tangent (active planes found), 1 the tangent (active planes given), 2 the
+    response at a given end void ratio, 3 the stress-driven response (its void-ratio
+    iteration), 4 a strain-controlled (drained triaxial) increment, 5 a stress-driven
+    increment (``integrate_kernel``, each with its error estimate)."""
     import numba
 
-    from . import kernels
+    from . import kernels as K
 
     @numba.njit(cache=True)
-    def loop(n, s, t, w, c, sig, e, fe, slip, none, m):
+    def loop(k, n, s, t, w, c, sig, sig1, e, slip, act, P, Q, r, m):
         acc = 0.0
+        eps = np.zeros((3, 3))
         for _ in range(m):
-            acc += kernels.tangent_kernel(n, s, t, w, c, sig, e, fe, slip, False, none)[2]
+            if k == 0:
+                acc += K.tangent_kernel(n, s, t, w, c, sig, e, 0.0, slip, False, act)[2]
+            elif k == 1:
+                acc += K.tangent_kernel(n, s, t, w, c, sig, e, 0.0, slip, True, act)[2]
+            elif k == 2:
+                acc += K.response_at_kernel(n, s, t, w, c, sig, e, 0.0, slip, sig1, e, 0.0)[1]
+            elif k == 3:
+                acc += K.response_kernel(
+                    n, s, t, w, c, sig, e, 0.0, slip, sig1, 0.0, False, 0.0, 1e-13, 60
+                )[1]
+            else:
+                acc += K.integrate_kernel(
+                    n, s, t, w, c, sig, eps, e, 0.0, slip, P, Q, r, 0.0, 1e-4, 1e-5, 1e-10, 30,
+                    1e-13, 60, 1e-6,
+                )[4]  # fmt: skip
         return acc
 
     return loop
+
+
+#: what the compiled loop of :func:`_kernel_loop` times, by its code
+KERNEL_BREAKDOWN = (
+    "tangent",
+    "tangent_active_given",
+    "response_at_void_ratio",
+    "stress_response",
+    "increment_drained_triaxial",
+    "increment_stress_driven",
+)
 
 
 def _kargs_yield(mp, st):
@@ -772,8 +826,8 @@ def print_table(res: dict, stream=None) -> None:
         (
             "  (compiled kernel alone) [us]",
             res["tangent_fast_kernel_us"],
-            None,
-            None,
+            res["tangent_reference_us"],
+            res["tangent_kernel_speedup"],
         ),
         (
             "stress-increment response [us]",
@@ -846,6 +900,13 @@ def print_table(res: dict, stream=None) -> None:
         f"the single-core peak ({_fmt(res['peak_flops'] / 1e9)} GFLOP/s); the kernel "
         f"alone {_fmt(100 * res['peak_fraction_kernel'])} %\n\n"
     )
+    kb = res.get("kernel_breakdown_us") or {}
+    if kb:
+        w(
+            "kernels alone (compiled loop, us): "
+            + ", ".join(f"{k} {_fmt(v)}" for k, v in kb.items())
+            + "\n\n"
+        )
     w("targets (issue 6):\n")
     for name, t in res["targets"].items():
         if t["met"] is None:
