@@ -271,6 +271,13 @@ def strain_of_sum(acc, c, out):
 
 
 @_jit
+def normal_displacement(fnq, Tq, d_el, d_slip, c):
+    """Normal displacement increment of a plane: the exact elastic part d_el plus the
+    dilatancy (s7) of the sliding d_slip at the quadrature forces (fnq, Tq)."""
+    return d_el + d_slip * dilatancy(Tq, fnq, c[C_TAN_0])
+
+
+@_jit
 def plane_displacement(fnq, fsq, ftq, fs0, ft0, fs1, ft1, T1, inv_kt, d_el, d_slip, c):
     """Local displacement increment (d_n, d_s, d_t) of one plane for forces f0 -> f1 and
     sliding increment d_slip. The path integrals of 1/k_t, of the sliding direction and
@@ -285,7 +292,7 @@ def plane_displacement(fnq, fsq, ftq, fs0, ft0, fs1, ft1, T1, inv_kt, d_el, d_sl
     safe = Tdir if Tdir > 0.0 else 1.0
     us = (fs1 if use_end else fsq) / safe
     ut = (ft1 if use_end else ftq) / safe
-    dn = d_el + d_slip * dilatancy(Tq, fnq, c[C_TAN_0])  # (s7)
+    dn = normal_displacement(fnq, Tq, d_el, d_slip, c)
     ds = (fs1 - fs0) * inv_kt + d_slip * us
     dt = (ft1 - ft0) * inv_kt + d_slip * ut
     return dn, ds, dt
@@ -327,11 +334,13 @@ def _prepare_end(sigma1, normals, s, t, c, work):
 
 
 @_jit
-def _end_state(e1, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip1, deps, acc):
+def _end_state(e1, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip1, deps, acc,
+               full=True):  # fmt: skip
     """phi(e1) of the reference: the end-of-increment planes at void ratio e1.
 
     Fills slip1 and deps (the midpoint-quadrature strain increment); returns (reason,
-    e_new, max utilisation)."""
+    e_new, max utilisation). ``full=False``: only what e_new needs, the volumetric
+    strain (3/l) sum_a w_a d_n,a ((s11) traced: n.s = n.t = 0); deps is not filled."""
     N = normals.shape[0]
     sc = 3.0 * (c[C_L] * c[C_L]) / contact_density(e1, c)
     for a in range(N):
@@ -342,6 +351,7 @@ def _end_state(e1, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, sli
     for k in range(6):
         acc[k] = 0.0
     umax = -np.inf
+    tr_acc = 0.0
     for a in range(N):
         fn1 = sc * work[W_BN1, a]
         fs1 = sc * work[W_BS1, a]
@@ -362,16 +372,23 @@ def _end_state(e1, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, sli
         fs0 = work[W_FS0, a]
         ft0 = work[W_FT0, a]
         fnq = 0.5 * (fn0 + fn1)
-        inv_kt = 1.0 / tangential_stiffness(hertz_mindlin_ratio(fnq, c), c)
         d_el = elastic_normal_displacement(fn1, ratio1, c) - work[W_DEL0, a]
+        if not full:
+            Tq = shear_force(0.5 * (fs0 + fs1), 0.5 * (ft0 + ft1))
+            tr_acc += w[a] * normal_displacement(fnq, Tq, d_el, sl - slip0[a], c)
+            continue
+        inv_kt = 1.0 / tangential_stiffness(hertz_mindlin_ratio(fnq, c), c)
         dn, ds, dt = plane_displacement(fnq, 0.5 * (fs0 + fs1), 0.5 * (ft0 + ft1), fs0, ft0,
                                         fs1, ft1, T1r, inv_kt, d_el, sl - slip0[a], c)  # fmt: skip
         add_plane_strain(w[a], normals[a, 0], normals[a, 1], normals[a, 2],
                          dn * normals[a, 0] + ds * s[a, 0] + dt * t[a, 0],
                          dn * normals[a, 1] + ds * s[a, 1] + dt * t[a, 1],
                          dn * normals[a, 2] + ds * s[a, 2] + dt * t[a, 2], acc)  # fmt: skip
-    strain_of_sum(acc, c, deps)
-    tr = deps[0, 0] + deps[1, 1] + deps[2, 2]
+    if full:
+        strain_of_sum(acc, c, deps)
+        tr = deps[0, 0] + deps[1, 1] + deps[2, 2]
+    else:
+        tr = (3.0 / c[C_L]) * tr_acc
     e_new = (1.0 + e0) * (1.0 - tr) * erosion_factor - 1.0
     return OK, e_new, umax
 
@@ -452,9 +469,12 @@ def response_kernel(
 
     # secant iteration on r(e) = phi(e) - e, safeguarded by halving towards a good point
     e_a = e_guess if has_guess else (1.0 + e0) * erosion_factor - 1.0
+    # (the iteration needs only the volumetric strain: full=False; the accepted trial's
+    # strain is evaluated once, at the end)
     why, enew_a, util_a = _end_state(
-        e_a, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip_a, deps_a, acc
-    )
+        e_a, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip_a, deps_a, acc,
+        False,
+    )  # fmt: skip
     if why != OK:
         return why, e0, deps, deps_low, slip_out, active, 1.0, 0
     r_a = enew_a - e_a
@@ -465,8 +485,9 @@ def response_kernel(
         if e_b <= 0.0:
             return FEEDBACK, e0, deps, deps_low, slip_out, active, 1.0, 0
         why, enew_b, util_b = _end_state(
-            e_b, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip_b, deps_b, acc
-        )
+            e_b, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip_b, deps_b, acc,
+            False,
+        )  # fmt: skip
         it += 1
         if why != OK:
             e_b = 0.5 * (e_a + e_b)
@@ -485,6 +506,9 @@ def response_kernel(
         e_b = e_next
     if abs(r_a) > e_tol * (1.0 + abs(e_a)):
         return FEEDBACK, e0, deps, deps_low, slip_out, active, 1.0, 0
+    _why, enew_a, util_a = _end_state(
+        e_a, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip_a, deps_a, acc
+    )
     _start_quadrature_strain(e_a, slip0, slip_a, work, normals, s, t, w, c, deps_low, acc)
     for a in range(N):
         slip_out[a] = slip_a[a]
