@@ -1,5 +1,5 @@
-"""The full 10 000-test erosion batch of issue 6 on the compiled batch path (about a minute
-on 2 cores), and a check that a sample of it agrees with the driver run one by one.
+"""The full 10 000-test erosion batch of issue 6 on the compiled batch path (about 10 s on
+2 cores), and a check that a sample of it agrees with the Python driver run one by one.
 
 Run: ``python benchmarks/batch_10000.py``
 """
@@ -9,10 +9,10 @@ import time
 
 import numpy as np
 
-import suffusion as sf
 from suffusion.batch import run_batch_fast
 from suffusion.batch_fast import ROW_KEYS
 from suffusion.bench import erosion_programmes
+from suffusion.driver import run_programme
 
 
 def main():
@@ -26,17 +26,21 @@ def main():
         f"10000 erosion tests, 2 threads: {dt:.1f} s ({10000 / dt:.0f} tests/s); "
         f"peak RSS {rss:.0f} MB; statuses {res.status_counts()}"
     )
-    # a sample against the driver: the final eps_a and fe of each programme
+    # a sample against the Python driver loop (not the compiled history path, which is the
+    # same compiled code as the batch): the final eps_a, fe and e of each programme
     worst = 0.0
     sample = range(0, 10000, 200)
     for i in sample:
-        r = sf.run(progs[i])
+        r = run_programme(progs[i], _compiled=False)
         ref = np.array([r["eps_a"][-1], r["fe"][-1], r["e"][-1]])
         last = int(res.n_steps[i]) - 1
         row = dict(zip(ROW_KEYS, res.end[i, last], strict=True))
         got = np.array([row["eps_a"], row["fe"], row["e"]])
         worst = max(worst, float(np.max(np.abs(got - ref) / np.maximum(np.abs(ref), 1e-12))))
-    print(f"{len(sample)} programmes against the driver: largest relative difference {worst:.2e}")
+    print(
+        f"{len(sample)} programmes against the Python driver loop: largest relative "
+        f"difference {worst:.2e}"
+    )
 
 
 if __name__ == "__main__":
