@@ -748,18 +748,22 @@ def profile_triaxial(path: Path | None, top: int = 20) -> dict:
         text = header + cum + f"\n== top {top} by own (total) time ==\n" + tot
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text)
+    # compiled code called from Python: the kernels' wrappers' kernels, and the compiled
+    # driver of batch_fast (its history path runs the whole programme in one call)
     kern = sum(
         v[2]
         for k, v in st.stats.items()
-        if Path(k[0]).name == "kernels.py" and k[2].endswith("_kernel")
+        if (Path(k[0]).name == "kernels.py" and k[2].endswith("_kernel"))
+        or (Path(k[0]).name == "batch_fast.py" and k[2] == "_run_point")
     )
     return {
         "profile_total_s": total,
         "profile_kernel_share": kern / total if total > 0 else None,
         "profile_kernel_share_note": (
-            "share of the profiled fast triaxial spent inside the compiled kernels "
-            "(kernels.*_kernel own time); the rest is the Python driver, the per-increment "
-            "Newton (material_point._solve_mixed) and NumPy calls on 6x6/7x7 arrays"
+            "share of the profiled fast triaxial spent inside compiled code (own time of "
+            "kernels.*_kernel and of batch_fast._run_point, the compiled driver that runs "
+            "this programme in one call); the rest is Python: building the result's rows "
+            "from the compiled history (row_from_state, NumPy on 3x3 arrays)"
         ),
         "profile_top_own": [
             {"function": name, "own_s": round(t, 4), "share": round(t / total, 3), "calls": n}
