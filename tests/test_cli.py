@@ -419,3 +419,14 @@ def test_subprocess_unknown_step_kind(tmp_path):
     proc = _subprocess(["run", str(prog), "--out", str(tmp_path / "out")], tmp_path)
     assert proc.returncode == 2, proc.stderr
     _assert_one_line_error(proc.stderr, field, extra)
+
+
+def test_fast_cache_missing_sees_an_empty_numba_cache(tmp_path):
+    """The first-run notice of `suffusion run --backend fast` keys on Numba's cache: a
+    new, empty NUMBA_CACHE_DIR has no compiled fast path."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "empty"))
+    code = "from suffusion import cli; print(cli._fast_cache_missing())"
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip() == "True"

@@ -273,6 +273,18 @@ def _check_backend(programme, backend: str | None):
     return programme
 
 
+def _fast_cache_missing() -> bool:
+    """Whether the compiled fast path has no on-disk Numba cache yet (a first run after
+    installation compiles it, which takes about a minute). False if it cannot tell."""
+    try:
+        from . import batch_fast
+
+        index = batch_fast._run_point._cache._cache_file._index_path
+        return not os.path.exists(index)
+    except Exception:  # Numba's cache internals: best effort only
+        return False
+
+
 def _cmd_run(args) -> int:
     from .driver import run_programme
     from .io import load_programme, prepare_out_dir, write_outputs
@@ -287,6 +299,12 @@ def _cmd_run(args) -> int:
 
     bar = _Bar(sys.stderr) if (not args.quiet and sys.stderr.isatty()) else None
     plots = not args.no_plots
+    if not args.quiet and programme.settings.backend == "fast" and _fast_cache_missing():
+        print(
+            "fast backend: compiling the kernels (the first run after installation only; "
+            "about a minute, cached for the next runs)",
+            file=sys.stderr,
+        )
     try:
         result = run_programme(programme, progress=bar)
     except InputError as exc:
