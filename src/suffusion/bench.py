@@ -555,18 +555,9 @@ def measure_batch_compact(n: int, seed: int) -> dict:
     out = {
         "batch_path": "compact (suffusion.batch_fast.run_batch_compact)",
         "batch_compact_n_tests": n,
-        "batch_seconds_1": one["seconds"],
-        "batch_seconds_all": allc["seconds"],
-        "batch_tests_per_s_1": n / one["seconds"],
-        "batch_tests_per_s_all": n / allc["seconds"],
-        "batch_parallel_efficiency": one["seconds"] / (allc["seconds"] * w_all),
-        "batch_statuses": one["statuses"],
-        "batch_substeps_per_test": one["substeps"] / n,
+        **_batch_throughput(one, allc, n, w_all),
         "batch_us_per_substep_1": one["seconds"] / one["substeps"] * 1e6,
         "batch_result_bytes_per_test": one["result_bytes"] / n,
-        "batch_projected_10000_s_1": N_FULL * one["seconds"] / n,
-        "batch_projected_10000_s_all": N_FULL * allc["seconds"] / n,
-        "batch_peak_rss_1_mb": one["maxrss_self_kb"] * mb,
         "batch_peak_rss_all_mb": allc["maxrss_self_kb"] * mb,
     }
     _rss_projection(out, allc, n, mb)
@@ -576,6 +567,22 @@ def measure_batch_compact(n: int, seed: int) -> dict:
         "resident growth per test (/proc statm)."
     )
     return out
+
+
+def _batch_throughput(one: dict, allc: dict, n: int, w_all: int) -> dict:
+    """The keys both batch paths report from their 1-worker and all-cores child runs."""
+    return {
+        "batch_seconds_1": one["seconds"],
+        "batch_seconds_all": allc["seconds"],
+        "batch_tests_per_s_1": n / one["seconds"],
+        "batch_tests_per_s_all": n / allc["seconds"],
+        "batch_parallel_efficiency": one["seconds"] / (allc["seconds"] * w_all),
+        "batch_statuses": one["statuses"],
+        "batch_substeps_per_test": one["substeps"] / n,
+        "batch_projected_10000_s_1": N_FULL * one["seconds"] / n,
+        "batch_projected_10000_s_all": N_FULL * allc["seconds"] / n,
+        "batch_peak_rss_1_mb": one["maxrss_self_kb"] * 1.0 / 1024.0,
+    }
 
 
 def _run_batch_subprocess(n: int, workers: int, seed: int, compact: bool = False) -> dict:
@@ -598,17 +605,8 @@ def measure_batch(n: int, seed: int) -> dict:
         "batch_n_tests": n,
         "batch_seed": seed,
         "batch_workers_all": w_all,
-        "batch_seconds_1": one["seconds"],
-        "batch_seconds_all": allc["seconds"],
-        "batch_tests_per_s_1": n / one["seconds"],
-        "batch_tests_per_s_all": n / allc["seconds"],
-        "batch_parallel_efficiency": one["seconds"] / (allc["seconds"] * w_all),
-        "batch_statuses": one["statuses"],
+        **_batch_throughput(one, allc, n, w_all),
         "batch_rows_per_test": one["rows"] / n,
-        "batch_substeps_per_test": one["substeps"] / n,
-        "batch_projected_10000_s_1": N_FULL * one["seconds"] / n,
-        "batch_projected_10000_s_all": N_FULL * allc["seconds"] / n,
-        "batch_peak_rss_1_mb": one["maxrss_self_kb"] * mb,
         "batch_peak_rss_all_parent_mb": allc["maxrss_self_kb"] * mb,
         "batch_peak_rss_all_worker_mb": allc["maxrss_children_kb"] * mb,
     }
