@@ -1037,10 +1037,12 @@ def integrate_kernel(
         acc = np.empty(6)
         _prepare_start(sigma0, e0, normals, s, t, c, work)
         erosion_factor = (1.0 - fe0) / (1.0 - fe1)
+        work_is_best = False
         while True:
             from_mandel3(sig0 + ds_it, sig_it)
             deps = np.zeros((3, 3))
             slip1 = np.empty(N)
+            work_is_best = False  # this trial overwrites the end rows of work
             why, e_impl, util = _response_at_end(
                 sig_it, e_it, e0, slip0, erosion_factor, work, normals, s, t, w, c, slip1,
                 deps, acc,
@@ -1073,6 +1075,7 @@ def integrate_kernel(
                 best_e = e_it
                 best_deps = deps
                 best_sig[:, :] = sig_it
+                work_is_best = True
                 best_slip = slip1
                 best_util = util
                 best_depsM = dM.copy()
@@ -1125,7 +1128,8 @@ def integrate_kernel(
         e1 = best_e
         deps = best_deps
         slip1 = best_slip
-        _prepare_end(best_sig, normals, s, t, c, work)
+        if not work_is_best:  # a later trial overwrote the best one's end rows
+            _prepare_end(best_sig, normals, s, t, c, work)
         deps_chk = np.zeros((3, 3))
         _start_quadrature_strain(e1, slip0, slip1, work, normals, s, t, w, c, deps_chk, acc)
         util = best_util
