@@ -43,6 +43,7 @@ import numpy as np
 
 KPA = 1.0e3
 N_FULL = 10_000  # the batch size of the issue
+N_WARM = 3  # warm `suffusion run` starts timed after the cold one (the best is reported)
 
 #: the issue's targets: key -> (measured key, bound kind, bound, text)
 TARGETS = {
@@ -688,7 +689,7 @@ def measure_startup() -> dict:
         with tempfile.TemporaryDirectory(prefix="suffusion-bench-cache-") as cache:
             env = dict(os.environ, NUMBA_CACHE_DIR=cache)
             times = []
-            for _ in range(2):
+            for _ in range(1 + N_WARM):
                 with tempfile.TemporaryDirectory(prefix="suffusion-bench-out-") as od:
                     cmd = [sys.executable, "-m", "suffusion", "run", str(prog), "--out", od]
                     cmd += ["--no-plots", "--quiet"]
@@ -698,15 +699,17 @@ def measure_startup() -> dict:
             if backend == "fast":
                 out.update(_startup_breakdown(env, prog))
         out[f"cold_run{label}_s"] = times[0]
-        out[f"warm_run{label}_s"] = times[1]
+        out[f"warm_run{label}_s"] = min(times[1:])
+        out[f"warm_runs{label}_s"] = times[1:]
     with tempfile.TemporaryDirectory(prefix="suffusion-bench-cache-") as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         out["import_s"] = _time_subprocess([sys.executable, "-c", "import suffusion"], env=env)
     out["startup_note"] = (
         f"python -m suffusion run {prog.name} --no-plots --quiet --backend fast; cold: a fresh "
-        "empty NUMBA_CACHE_DIR (first import + compilation of the kernels), warm: the second "
-        "run on the same cache dir. *_default_s: the same without --backend (settings."
-        "backend = reference). Python bytecode caches are warm in both."
+        "empty NUMBA_CACHE_DIR (first import + compilation of the kernels), warm: the next "
+        f"runs on the same cache dir, the best of {N_WARM} (warm_runs*_s: each). *_default_s: "
+        "the same without --backend (settings.backend = reference). Python bytecode "
+        "caches are warm in both."
     )
     return out
 

@@ -34,6 +34,7 @@ import numba
 import numpy as np
 
 from . import model as ref
+from ._numba_startup import import_numba_arraymath
 from .rules import IntegrationRule
 
 __all__ = [
@@ -82,6 +83,9 @@ _MJ = np.array([0, 1, 2, 2, 2, 1], dtype=np.int64)
 _MW = np.array([1.0, 1.0, 1.0, _SQRT2, _SQRT2, _SQRT2])
 
 _jit = numba.njit(cache=True, nogil=True)
+
+# before the first dispatch: Numba's BLAS check without all of scipy.linalg (0.25 s)
+import_numba_arraymath()
 
 
 def pack_constants(c: ref.Constants) -> np.ndarray:
