@@ -262,7 +262,7 @@ def test_programme_errors_are_the_same(name):
 def test_a_non_finite_row_is_a_numerical_failure_on_both_paths(monkeypatch):
     """Rows past eps_a = 1 % get a NaN utilisation (the same rows on both paths): the run
     ends at the first one, as a numerical failure, with the same partial result."""
-    real = drv.row_from_state
+    real = drv.row_from_values
 
     def poisoned(*args, **kw):
         row = real(*args, **kw)
@@ -270,7 +270,7 @@ def test_a_non_finite_row_is_a_numerical_failure_on_both_paths(monkeypatch):
             row["utilisation"] = float("nan")
         return row
 
-    monkeypatch.setattr(drv, "row_from_state", poisoned)
+    monkeypatch.setattr(drv, "row_from_values", poisoned)
     for name in ("dr_eps_a", "cq_instability_no_stop", "dr_q"):
         p = CASES[name]
         a = run_programme(p, _compiled=True)

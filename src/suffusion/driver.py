@@ -12,7 +12,7 @@ every substep; its first non-positive value (interpolated) is the onset of insta
 With the fast backend, a programme of the step kinds isotropic, constant_q,
 drained_triaxial and erosion runs in one compiled call (the same algorithm re-stated in
 Numba: :func:`suffusion.batch_fast.run_history`); the result is built from its history
-by the functions the Python loop uses (:func:`suffusion.result.row_from_state`,
+by the functions the Python loop uses (:func:`suffusion.result.row_from_values`,
 :func:`_u_of`, :func:`_step_setup`, the event messages): the same result, bit for bit.
 Other programmes run in the Python loop (:func:`_run_step` per step).
 """
@@ -20,7 +20,7 @@ Other programmes run in the Python loop (:func:`_run_step` per step).
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,8 +29,8 @@ from .errors import ProgrammeError
 from .material_point import Increment, MaterialPoint
 from .model import State
 from .programme import Programme, Settings, Step
-from .result import Event, Result, row_from_state
-from .tensors import SQRT2, to_mandel, triaxial_quantities
+from .result import Event, Result, components, row_from_state, row_from_values
+from .tensors import SQRT2, to_mandel, triaxial_stresses
 
 KPA = 1.0e3
 
@@ -374,13 +374,22 @@ _MSG_INSTABILITY = "first non-positive second-order work"
 _MSG_CAP_FE = "fe > 0.99"
 
 
-def _u_of(step: Step, sig, base_p, base_q) -> float:
+def _base_pq(state: State) -> tuple[float, float]:
+    """p' and q (Pa) of a step's start state: the base of its u_kPa (:func:`_u_of`)."""
+    _, _, p, q, _ = triaxial_stresses(*state.sigma.diagonal().tolist())
+    return p, q
+
+
+def _u_of(step: Step, sig: Sequence[float], base_p: float, base_q: float) -> float:
+    """The row's u_kPa of a state in ``step`` (``sig``: the 9 components of its stress,
+    row-major, as :func:`suffusion.result.row_from_values`): undrained triaxial at constant
+    total radial stress dq/3 - dp'; constant q: -dp'; 0 for other steps."""
     if step.kind not in ("undrained_triaxial", "constant_q"):
         return 0.0
-    tq = triaxial_quantities(sig, np.zeros((3, 3)))
+    _, _, p, q, _ = triaxial_stresses(sig[0], sig[4], sig[8])
     if step.kind == "undrained_triaxial":
-        return ((tq["q"] - base_q) / 3.0 - (tq["p"] - base_p)) / KPA
-    return -(tq["p"] - base_p) / KPA
+        return ((q - base_q) / 3.0 - (p - base_p)) / KPA
+    return -(p - base_p) / KPA
 
 
 def _step_setup(step: Step, i_step: int, state: State, row: dict, s: Settings) -> StepControl:
@@ -404,12 +413,16 @@ def _step_setup(step: Step, i_step: int, state: State, row: dict, s: Settings) -
 def _run_step(step, i_step, state, row, mp, integ, result, progress, n_steps):
     s = integ.s
     ctrl = _step_setup(step, i_step, state, row, s)
-    tq0 = triaxial_quantities(state.sigma, state.eps)
-    base_p, base_q = tq0["p"], tq0["q"]
+    base_p, base_q = _base_pq(state)
 
     def make_row(st, t, d_sig, d_eps):
-        u = _u_of(step, st.sigma, base_p, base_q)
-        return row_from_state(st, i_step, step.kind, u, d_sig, d_eps, t, mp)
+        sig = components(st.sigma)
+        u = _u_of(step, sig, base_p, base_q)
+        d_sig, d_eps = components(d_sig), components(d_eps)
+        util = mp.utilisation(st)
+        return row_from_values(
+            i_step, step.kind, sig, components(st.eps), st.e, st.fe, u, d_sig, d_eps, t, util
+        )
 
     # the driving variable's own target
     t0 = row[ctrl.t_name] if ctrl.t_name != "time" else 0.0
@@ -683,7 +696,8 @@ def _stats_of(hist, k: int) -> dict:
 
 
 class _HistoryRows:
-    """The history's rows as the driver's states and increments (views, made once)."""
+    """The history's rows: as lists of Python floats (for the rows of the result) and as
+    the driver's states (views, for the state a step ends in)."""
 
     def __init__(self, hist):
         from . import batch_fast as bf
@@ -691,37 +705,40 @@ class _HistoryRows:
         h = hist.rows
         self.sig = h[:, bf.H_SIG : bf.H_SIG + 9].reshape(-1, 3, 3)
         self.eps = h[:, bf.H_EPS : bf.H_EPS + 9].reshape(-1, 3, 3)
-        self.d_sig = h[:, bf.H_DSIG : bf.H_DSIG + 9].reshape(-1, 3, 3)
-        self.d_eps = h[:, bf.H_DEPS : bf.H_DEPS + 9].reshape(-1, 3, 3)
-        self.e, self.fe = h[:, bf.H_E].tolist(), h[:, bf.H_FE].tolist()
-        self.has_d, self.util = h[:, bf.H_HASD].tolist(), h[:, bf.H_UTIL].tolist()
-        self.step = h[:, bf.H_STEP].tolist()
+        self.rows = h.tolist()
+        # the columns of a row
+        self.cols = (bf.H_SIG, bf.H_EPS, bf.H_E, bf.H_FE, bf.H_DSIG, bf.H_DEPS, bf.H_HASD)
+        self.cols += (bf.H_UTIL, bf.H_STEP)
 
     def state(self, i: int) -> State:
         """The state of row i (sigma, eps, e, fe; no slip: a row needs none)."""
-        return State(self.sig[i], self.eps[i], self.e[i], self.fe[i], _NO_SLIP)
+        h, c_e, c_fe = self.rows[i], self.cols[2], self.cols[3]
+        return State(self.sig[i], self.eps[i], h[c_e], h[c_fe], _NO_SLIP)
 
 
 class _StepRows:
-    """The rows of one step from the history, each made once by row_from_state (with
+    """The rows of one step from the history, each made once by row_from_values (with
     the recorded utilisation) and _u_of, as the Python loop's make_row."""
 
     def __init__(self, hv: _HistoryRows, rows: dict, i_step: int, step: Step, state: State):
         self.hv, self.rows, self.i_step, self.step = hv, rows, i_step, step
-        tq0 = triaxial_quantities(state.sigma, state.eps)
-        self.base_p, self.base_q = tq0["p"], tq0["q"]
+        self.base_p, self.base_q = _base_pq(state)
 
     def __call__(self, i: int) -> dict:
         r = self.rows.get(i)
         if r is None:
-            hv = self.hv
-            if hv.step[i] != self.i_step:
-                raise _Mismatch(f"row {i} of step {hv.step[i]:g} used in step {self.i_step}")
-            st = hv.state(i)
-            d_sig, d_eps = (hv.d_sig[i], hv.d_eps[i]) if hv.has_d[i] else (None, None)
-            u = _u_of(self.step, st.sigma, self.base_p, self.base_q)
-            r = row_from_state(
-                st, self.i_step, self.step.kind, u, d_sig, d_eps, 0.0, utilisation=hv.util[i]
+            c_sig, c_eps, c_e, c_fe, c_dsig, c_deps, c_hasd, c_util, c_step = self.hv.cols
+            h = self.hv.rows[i]
+            if h[c_step] != self.i_step:
+                raise _Mismatch(f"row {i} of step {h[c_step]:g} used in step {self.i_step}")
+            sig, eps = h[c_sig : c_sig + 9], h[c_eps : c_eps + 9]
+            d_sig = d_eps = None
+            if h[c_hasd]:
+                d_sig, d_eps = h[c_dsig : c_dsig + 9], h[c_deps : c_deps + 9]
+            u = _u_of(self.step, sig, self.base_p, self.base_q)
+            kind, util = self.step.kind, h[c_util]
+            r = row_from_values(
+                self.i_step, kind, sig, eps, h[c_e], h[c_fe], u, d_sig, d_eps, 0.0, util
             )
             self.rows[i] = r
         return r
@@ -776,7 +793,7 @@ def _event_of(hist, ev: int, detail: int, i_step: int, step: Step, ctrl: StepCon
 def _run_compiled(programme, mp, state, row, result, progress) -> None:
     """The steps of run_programme in one compiled call (batch_fast.run_history), then
     the result built from its history: the operations on the result (rows added and
-    removed, events) in the order of the Python loop, rows by row_from_state, the set-up
+    removed, events) in the order of the Python loop, rows by row_from_values, the set-up
     of each step (and its ProgrammeError) by _step_setup, a non-finite row as the loop
     treats it, the diagnostics from the recorded stats."""
     from . import batch_fast as bf
@@ -790,6 +807,8 @@ def _run_compiled(programme, mp, state, row, result, progress) -> None:
     states = {0: state}
     hv = _HistoryRows(hist)
     ops = hist.ops.tolist()  # Python ints: quicker to read one by one
+    x_step, x_code, x_rec = bf.X_STEP, bf.X_CODE, bf.X_REC
+    op_row, op_pop, op_event, op_end = bf.OP_ROW, bf.OP_POP, bf.OP_EVENT, bf.OP_END
     k = 0  # the next operation
     for i_step, step in enumerate(programme.steps, start=1):
         if progress:
@@ -806,23 +825,23 @@ def _run_compiled(programme, mp, state, row, result, progress) -> None:
         outcome = None
         try:
             while outcome is None:
-                if k >= len(ops) or ops[k][bf.X_STEP] != i_step:
+                if k >= len(ops) or ops[k][x_step] != i_step:
                     raise _Mismatch(f"no end of step {i_step} in the history")
                 op = ops[k]
-                code, rec = op[bf.X_CODE], op[bf.X_REC]
+                code, rec = op[x_code], op[x_rec]
                 k += 1
-                if code == bf.OP_ROW:
+                if code == op_row:
                     result.add_row(row_of(rec))
-                elif code == bf.OP_POP:
+                elif code == op_pop:
                     result.rows.pop()  # the onset lies before the last recorded row
-                elif code == bf.OP_EVENT:
+                elif code == op_event:
                     kind, msg, failure = _event_of(
                         hist, op[bf.X_EVENT], op[bf.X_DETAIL], i_step, step, ctrl, s
                     )
                     result.add_event(Event(kind, i_step, row_of(rec), msg))
                     if failure is not None:
                         result.failure = failure
-                elif code == bf.OP_END:
+                elif code == op_end:
                     outcome = bf.OUTCOMES[op[bf.X_DETAIL]]
                     row = row_of(rec)
                     # the values the compiled loop decided on are those of the rows

@@ -21,15 +21,17 @@ from __future__ import annotations
 
 import json
 import math
+import operator
 import os
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .tensors import to_mandel, triaxial_quantities
+from .tensors import triaxial_strains, triaxial_stresses
 
 COLUMNS = (
     "step",
@@ -71,6 +73,70 @@ UNITS = {
     "time": "-",
     "utilisation": "-",
 }
+# a row's values by column; those that are numbers (all but "kind")
+_ALL_OF = operator.itemgetter(*COLUMNS)
+_NUMERIC_OF = operator.itemgetter(*(k for k in COLUMNS if k != "kind"))
+
+
+def components(a) -> list[float] | None:
+    """The 9 components of a 3x3 tensor, row-major, as Python floats (None for None): the
+    form :func:`row_from_values` takes."""
+    return None if a is None else np.asarray(a, dtype=float).ravel().tolist()
+
+
+def row_from_values(
+    step: int,
+    kind: str,
+    sig: Sequence[float],
+    eps: Sequence[float],
+    e: float,
+    fe: float,
+    u_kPa: float,
+    d_sig: Sequence[float] | None,
+    d_eps: Sequence[float] | None,
+    time: float,
+    utilisation: float,
+) -> dict[str, Any]:
+    """One row of the table (keys :data:`COLUMNS`, Python floats) from a state's stress
+    and strain (``sig``, ``eps``: the 9 components of the 3x3 tensors, row-major, Pa and
+    -), e, fe, and the increment ``d_sig``, ``d_eps`` that led to it (None: no increment,
+    d2W = 0); both drivers' rows, from the compiled history or from a state.
+
+    Plain float arithmetic: the triaxial values by :func:`~suffusion.tensors.triaxial_stresses`
+    and :func:`~suffusion.tensors.triaxial_strains`. The second-order work is
+    d2W = d sigma : d eps = sum over i, j of d sigma_ij d eps_ij (the Mandel dot product of
+    symmetric tensors), in kPa, and d2W_norm = d2W / (|d sigma| |d eps|) with the
+    Frobenius norms (= the Mandel norms), 0 if that product is 0 (summed in a different
+    order than a NumPy dot product: equal to round-off).
+    """
+    sa, sr, p, q, eta = triaxial_stresses(sig[0], sig[4], sig[8])
+    ea, er, ev, ed = triaxial_strains(eps[0], eps[4], eps[8])
+    if d_sig is not None:
+        d2w = sum(map(operator.mul, d_sig, d_eps)) / 1e3
+        nrm = (math.hypot(*d_sig) * math.hypot(*d_eps)) / 1e3
+        d2w_n = d2w / nrm if nrm > 0 else 0.0
+    else:
+        d2w, d2w_n = 0.0, 0.0
+    return {
+        "step": step,
+        "kind": kind,
+        "eps_a": ea,
+        "eps_r": er,
+        "eps_v": ev,
+        "eps_d": ed,
+        "sigma_a_kPa": sa / 1e3,
+        "sigma_r_kPa": sr / 1e3,
+        "p_kPa": p / 1e3,
+        "q_kPa": q / 1e3,
+        "eta": eta,
+        "e": float(e),
+        "fe": float(fe),
+        "u_kPa": float(u_kPa),
+        "d2W_kPa": d2w,
+        "d2W_norm": d2w_n,
+        "time": float(time),
+        "utilisation": utilisation,
+    }
 
 
 def row_from_state(
@@ -84,38 +150,24 @@ def row_from_state(
     mp=None,
     utilisation: float | None = None,
 ) -> dict[str, Any]:
-    """One row of the table from a state (and the increment that led to it); the
-    utilisation is ``mp.utilisation(state)`` unless given (NaN without either)."""
+    """One row of the table from a state (and the increment that led to it, 3x3 arrays or
+    None): :func:`row_from_values`; the utilisation is ``mp.utilisation(state)`` unless
+    given (NaN without either)."""
     if utilisation is None:
         utilisation = mp.utilisation(state) if mp is not None else float("nan")
-    tq = triaxial_quantities(state.sigma, state.eps)
-    if d_sig is not None:
-        ds, de = to_mandel(d_sig), to_mandel(d_eps)
-        d2w = float(ds @ de) / 1e3
-        nrm = float(np.linalg.norm(ds) * np.linalg.norm(de)) / 1e3
-        d2w_n = d2w / nrm if nrm > 0 else 0.0
-    else:
-        d2w, d2w_n = 0.0, 0.0
-    return {
-        "step": step,
-        "kind": kind,
-        "eps_a": tq["eps_a"],
-        "eps_r": tq["eps_r"],
-        "eps_v": tq["eps_v"],
-        "eps_d": tq["eps_d"],
-        "sigma_a_kPa": tq["sigma_a"] / 1e3,
-        "sigma_r_kPa": tq["sigma_r"] / 1e3,
-        "p_kPa": tq["p"] / 1e3,
-        "q_kPa": tq["q"] / 1e3,
-        "eta": tq["eta"],
-        "e": float(state.e),
-        "fe": float(state.fe),
-        "u_kPa": float(u_kPa),
-        "d2W_kPa": d2w,
-        "d2W_norm": d2w_n,
-        "time": float(time),
-        "utilisation": utilisation,
-    }
+    return row_from_values(
+        step,
+        kind,
+        components(state.sigma),
+        components(state.eps),
+        state.e,
+        state.fe,
+        u_kPa,
+        components(d_sig),
+        components(d_eps),
+        time,
+        utilisation,
+    )
 
 
 @dataclass
@@ -200,10 +252,17 @@ class Result:
 
     # -- building ----------------------------------------------------------------------
     def add_row(self, row: dict) -> None:
-        for k in COLUMNS:
-            v = row[k]
-            if isinstance(v, float) and not math.isfinite(v):
-                raise FloatingPointError(f"column {k} is {v} at step {row['step']}")
+        """Append a row; raises FloatingPointError naming the first column (in the order
+        of COLUMNS) with a non-finite float."""
+        try:  # all numbers finite (the usual case): one pass in C
+            ok = all(map(math.isfinite, _NUMERIC_OF(row)))
+        except (TypeError, OverflowError):
+            ok = False  # something that is not a float where one is expected: look closer
+        if not ok:
+            for k in COLUMNS:
+                v = row[k]
+                if isinstance(v, float) and not math.isfinite(v):
+                    raise FloatingPointError(f"column {k} is {v} at step {row['step']}")
         self.rows.append(row)
 
     def add_event(self, ev: Event) -> None:
@@ -211,7 +270,11 @@ class Result:
 
     def finalise(self) -> None:
         """Build the column arrays from the rows (done at the end of a run)."""
-        self._cols = {k: np.array([r[k] for r in self.rows]) for k in COLUMNS}
+        if self.rows:
+            cols = zip(*map(_ALL_OF, self.rows), strict=True)
+            self._cols = {k: np.array(c) for k, c in zip(COLUMNS, cols, strict=True)}
+        else:
+            self._cols = {k: np.array([]) for k in COLUMNS}
 
     # -- access ------------------------------------------------------------------------
     @property

@@ -8,6 +8,8 @@ specimen is axis 3 (index 2); the radial directions are axes 1 and 2.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 SQRT2 = float(np.sqrt(2.0))
@@ -39,34 +41,51 @@ def tensor4_to_mandel(c: np.ndarray) -> np.ndarray:
     return m
 
 
+def triaxial_stresses(
+    s11: float, s22: float, s33: float
+) -> tuple[float, float, float, float, float]:
+    """(sigma_a, sigma_r, p', q, eta) of the normal stresses (axis 3 axial, compression
+    positive): sigma_r = (s11 + s22)/2, p' = (s11 + s22 + s33)/3 = (sigma_a + 2 sigma_r)/3,
+    q = sigma_a - sigma_r, eta = q/p' (NaN for p' <= 0).
+
+    Scalar arithmetic in a fixed order, that of the compiled
+    :func:`suffusion.batch_fast._row` (the sum of p' is ((s11 + s22) + s33), as np.trace
+    but for the sign of a zero sum of -0.0's), so that the rows of both drivers and the
+    compiled loop's own values are the same bits.
+    """
+    sr = 0.5 * (s11 + s22)
+    p = ((s11 + s22) + s33) / 3.0
+    q = s33 - sr
+    return s33, sr, p, q, (q / p if p > 0 else math.nan)
+
+
+def triaxial_strains(e11: float, e22: float, e33: float) -> tuple[float, float, float, float]:
+    """(eps_a, eps_r, eps_v, eps_d) of the normal strains (axis 3 axial, compression
+    positive): eps_r = (e11 + e22)/2, eps_v = tr(eps) = eps_a + 2 eps_r summed as
+    ((e11 + e22) + e33), eps_d = 2 (eps_a - eps_r)/3."""
+    er = 0.5 * (e11 + e22)
+    return e33, er, (e11 + e22) + e33, 2.0 * (e33 - er) / 3.0
+
+
 def mean_stress(s: np.ndarray) -> float:
-    """p = tr(s)/3 of a 3x3 tensor."""
-    return float(np.trace(s)) / 3.0
+    """p = tr(s)/3 of a 3x3 tensor (:func:`triaxial_stresses`)."""
+    return triaxial_stresses(float(s[0, 0]), float(s[1, 1]), float(s[2, 2]))[2]
+
+
+_TRIAXIAL_KEYS = ("sigma_a", "sigma_r", "p", "q", "eta", "eps_a", "eps_r", "eps_v", "eps_d")
 
 
 def triaxial_quantities(sigma: np.ndarray, eps: np.ndarray) -> dict[str, float]:
-    """Axial/radial stresses and strains, p', q, eta, eps_v, eps_d (compression positive).
+    """Axial/radial stresses and strains, p', q, eta, eps_v, eps_d (compression positive)
+    of 3x3 tensors, by name: :func:`triaxial_stresses` and :func:`triaxial_strains`.
 
     Radial values are the mean of axes 1 and 2: p' = (s_a + 2 s_r)/3, q = s_a - s_r,
     eps_v = eps_a + 2 eps_r, eps_d = 2 (eps_a - eps_r)/3.
     """
-    sa = float(sigma[AXIAL, AXIAL])
-    sr = 0.5 * float(sigma[0, 0] + sigma[1, 1])
-    ea = float(eps[AXIAL, AXIAL])
-    er = 0.5 * float(eps[0, 0] + eps[1, 1])
-    p = mean_stress(sigma)
-    q = sa - sr
-    return {
-        "sigma_a": sa,
-        "sigma_r": sr,
-        "p": p,
-        "q": q,
-        "eta": q / p if p > 0 else float("nan"),
-        "eps_a": ea,
-        "eps_r": er,
-        "eps_v": float(np.trace(eps)),
-        "eps_d": 2.0 * (ea - er) / 3.0,
-    }
+    s = np.diagonal(np.asarray(sigma, dtype=float)).tolist()
+    e = np.diagonal(np.asarray(eps, dtype=float)).tolist()
+    values = triaxial_stresses(*s) + triaxial_strains(*e)
+    return dict(zip(_TRIAXIAL_KEYS, values, strict=True))
 
 
 def rotation_matrix(axis: np.ndarray, angle: float) -> np.ndarray:

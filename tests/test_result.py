@@ -1,0 +1,190 @@
+"""The rows of a result: row_from_values / row_from_state, the triaxial values, the
+second-order work, add_row's finiteness check, the column arrays."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from suffusion import batch_fast as bf
+from suffusion import driver as drv
+from suffusion.model import State
+from suffusion.programme import Step
+from suffusion.result import COLUMNS, Result, components, row_from_state, row_from_values
+from suffusion.tensors import (
+    mean_stress,
+    to_mandel,
+    triaxial_quantities,
+    triaxial_strains,
+    triaxial_stresses,
+)
+
+
+def _sym(rng, scale):
+    a = rng.standard_normal((3, 3)) * scale
+    return 0.5 * (a + a.T)
+
+
+def _states(n=300, seed=7):
+    """Random symmetric stresses (compressive on the diagonal, some of either sign),
+    strains and increments of varied magnitudes."""
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        sig = _sym(rng, 10.0 ** rng.uniform(2, 5)) + np.diag(rng.uniform(-1e4, 6e5, 3))
+        if i % 50 == 0:
+            sig = np.diag([-1.0, -2.0, -3.0])  # p' < 0: eta NaN
+        eps = _sym(rng, 10.0 ** rng.uniform(-8, -1))
+        d_sig = _sym(rng, 10.0 ** rng.uniform(0, 4))
+        d_eps = _sym(rng, 10.0 ** rng.uniform(-8, -3))
+        yield sig, eps, d_sig, d_eps, float(rng.uniform(0.2, 0.9)), float(rng.uniform(0, 0.3))
+
+
+def _same(a: float, b: float) -> bool:
+    """The same float: equal with the same sign (+0 is not -0), or both NaN."""
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return a == b and math.copysign(1.0, a) == math.copysign(1.0, b)
+
+
+def test_triaxial_quantities_as_the_tensor_formulas_bit_for_bit():
+    """The scalar triaxial values equal the tensor formulas they replace (np.trace for
+    p' and eps_v): the same floating-point operations."""
+    for sig, eps, *_ in _states():
+        tq = triaxial_quantities(sig, eps)
+        p = float(np.trace(sig)) / 3.0
+        sr = 0.5 * float(sig[0, 0] + sig[1, 1])
+        er = 0.5 * float(eps[0, 0] + eps[1, 1])
+        q = float(sig[2, 2]) - sr
+        expected = {
+            "sigma_a": float(sig[2, 2]),
+            "sigma_r": sr,
+            "p": p,
+            "q": q,
+            "eta": q / p if p > 0 else float("nan"),
+            "eps_a": float(eps[2, 2]),
+            "eps_r": er,
+            "eps_v": float(np.trace(eps)),
+            "eps_d": 2.0 * (float(eps[2, 2]) - er) / 3.0,
+        }
+        assert list(tq) == list(expected)
+        for k, v in expected.items():
+            assert _same(tq[k], v), k
+            assert type(tq[k]) is float
+        assert _same(mean_stress(sig), p)
+        d = np.diagonal(sig).tolist()
+        assert triaxial_stresses(*d)[2:4] == (p, q)
+        assert triaxial_strains(*np.diagonal(eps).tolist())[2] == expected["eps_v"]
+
+
+@pytest.mark.parametrize("kind", ["drained_triaxial", "constant_q"])
+def test_the_row_keys_as_the_compiled_loop_computes_them(kind):
+    """The values of batch_fast.ROW_KEYS in a row are those of batch_fast._row (the
+    compiled driver checks it on every step), bit for bit; u_kPa by driver._u_of."""
+    step = Step(kind=kind, until={"eps_a": 0.1} if kind != "constant_q" else {"p_kPa": 100})
+    out = np.empty(bf.NROW)
+    for sig, eps, _ds, _de, e, fe in _states():
+        base_p, _ = drv._base_pq(State(sig * 0.9, eps, e, fe, np.zeros(0)))
+        sig9 = components(sig)
+        u = drv._u_of(step, sig9, base_p, 0.0)
+        row = row_from_values(1, kind, sig9, components(eps), e, fe, u, None, None, 0.0, 0.5)
+        bf._row(sig, eps, e, fe, base_p, kind == "constant_q", out)
+        for j, key in enumerate(bf.ROW_KEYS):
+            assert _same(row[key], out[j]), key
+
+
+def test_u_of_undrained_and_constant_q():
+    sig = np.diag([100e3, 120e3, 260e3])
+    base_p, base_q = 150e3, 100e3
+    p, q = (100e3 + 120e3 + 260e3) / 3.0, 260e3 - 110e3
+    und = Step(kind="undrained_triaxial", until={"eps_a": 0.1})
+    cq = Step(kind="constant_q", until={"p_kPa": 100})
+    dr = Step(kind="drained_triaxial", until={"eps_a": 0.1})
+    s9 = components(sig)
+    assert drv._u_of(und, s9, base_p, base_q) == ((q - base_q) / 3.0 - (p - base_p)) / 1e3
+    assert drv._u_of(cq, s9, base_p, base_q) == -(p - base_p) / 1e3
+    assert drv._u_of(dr, s9, base_p, base_q) == 0.0
+
+
+def test_row_from_state_and_row_from_values_agree_keys_order_and_types():
+    for sig, eps, d_sig, d_eps, e, fe in _states(60):
+        st = State(sig, eps, np.float64(e), np.float64(fe), np.zeros(0))
+        a = row_from_state(st, 3, "oedometer", 0.25, d_sig, d_eps, 0.5, utilisation=0.7)
+        b = row_from_values(
+            3, "oedometer", sig.ravel().tolist(), eps.ravel().tolist(), e, fe, 0.25,
+            d_sig.ravel().tolist(), d_eps.ravel().tolist(), 0.5, 0.7,
+        )  # fmt: skip
+        assert tuple(a) == COLUMNS
+        assert all(
+            _same(x, y) if isinstance(x, float) else x == y
+            for x, y in zip(a.values(), b.values(), strict=True)
+        )
+        assert type(a["step"]) is int and type(a["kind"]) is str
+        for k in COLUMNS[2:]:
+            assert type(a[k]) is float, k
+    # no increment: d2W = 0; no utilisation and no material point: NaN
+    r = row_from_state(st, 0, "initial", 0.0, None, None, 0.0)
+    assert r["d2W_kPa"] == 0.0 and r["d2W_norm"] == 0.0 and math.isnan(r["utilisation"])
+
+
+def test_second_order_work_is_the_mandel_dot_product():
+    """d2W = d sigma : d eps (kPa) and d2W_norm = d2W / (|d sigma| |d eps|), as with
+    the Mandel vectors, to round-off; 0 for a zero increment."""
+    for sig, eps, d_sig, d_eps, e, fe in _states(100):
+        st = State(sig, eps, e, fe, np.zeros(0))
+        r = row_from_state(st, 1, "mixed", 0.0, d_sig, d_eps, 0.0, utilisation=0.1)
+        ds, de = to_mandel(d_sig), to_mandel(d_eps)
+        d2w = float(ds @ de)
+        nrm = float(np.linalg.norm(ds) * np.linalg.norm(de))
+        scale = nrm / 1e3  # round-off relative to the terms, not to a cancelling sum
+        assert r["d2W_kPa"] == pytest.approx(d2w / 1e3, rel=1e-13, abs=1e-14 * scale)
+        assert r["d2W_norm"] == pytest.approx(d2w / nrm, rel=1e-13, abs=1e-14)
+        assert -1.0 - 1e-15 <= r["d2W_norm"] <= 1.0 + 1e-15
+    z = np.zeros((3, 3))
+    r = row_from_state(st, 1, "mixed", 0.0, z, d_eps, 0.0, utilisation=0.1)
+    assert r["d2W_kPa"] == 0.0 and r["d2W_norm"] == 0.0
+
+
+def test_eta_of_a_non_positive_mean_stress_is_nan():
+    st = State(np.diag([-1.0, -1.0, 2.0]), np.zeros((3, 3)), 0.3, 0.0, np.zeros(0))
+    r = row_from_state(st, 1, "mixed", 0.0, None, None, 0.0, utilisation=0.1)
+    assert r["p_kPa"] == 0.0 and math.isnan(r["eta"])
+    with pytest.raises(FloatingPointError, match="column eta is nan at step 1"):
+        Result().add_row(r)
+
+
+def _row(**kw):
+    st = State(np.diag([1e5, 1e5, 2e5]), np.zeros((3, 3)), 0.3, 0.0, np.zeros(0))
+    r = row_from_state(st, 2, "drained_triaxial", 0.0, None, None, 0.0, utilisation=0.1)
+    r.update(kw)
+    return r
+
+
+def test_add_row_names_the_first_non_finite_column():
+    res = Result()
+    res.add_row(_row())
+    res.add_row(_row(time=1, utilisation=np.float64(0.5)))  # an int, a NumPy float: fine
+    for bad in (float("nan"), float("inf"), -float("inf"), np.float64("nan")):
+        with pytest.raises(FloatingPointError, match=f"column q_kPa is {bad} at step 2"):
+            res.add_row(_row(q_kPa=bad, d2W_kPa=float("nan")))
+    with pytest.raises(FloatingPointError, match="column utilisation is nan"):
+        res.add_row(_row(utilisation=float("nan")))
+    assert len(res) == 2
+    with pytest.raises(KeyError):
+        res.add_row({k: v for k, v in _row().items() if k != "fe"})
+
+
+def test_columns_and_their_types():
+    res = Result()
+    assert all(len(res[k]) == 0 for k in COLUMNS)
+    res.add_row(_row())
+    res.add_row(_row(step=3, kind="erosion", e=0.31))
+    res.finalise()
+    assert res["step"].dtype.kind == "i" and res["kind"].dtype.kind == "U"
+    assert res["e"].tolist() == [0.3, 0.31]
+    assert res["kind"].tolist() == ["drained_triaxial", "erosion"]
+    for k in COLUMNS[2:]:
+        assert res[k].dtype == np.float64, k
+    with pytest.raises(KeyError, match="no column"):
+        res["nope"]
