@@ -764,7 +764,7 @@ def profile_triaxial(path: Path | None, top: int = 20) -> dict:
             "share of the profiled fast triaxial spent inside compiled code (own time of "
             "kernels.*_kernel and of batch_fast._run_point, the compiled driver that runs "
             "this programme in one call); the rest is Python: building the result's rows "
-            "from the compiled history (row_from_state, NumPy on 3x3 arrays)"
+            "from the compiled history (result.row_from_values, plain float arithmetic)"
         ),
         "profile_top_own": [
             {"function": name, "own_s": round(t, 4), "share": round(t / total, 3), "calls": n}
