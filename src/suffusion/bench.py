@@ -245,7 +245,8 @@ def peak_flops(machine: dict) -> tuple[float, str]:
 # the minimum), one FLOP per +, -, *, /, sqrt, hypot, log and pow (a transcendental costs
 # tens of cycles but is counted once), comparisons not counted. Per plane a:
 #   contact forces: 3 tractions (3 mul + 2 add) + 3 dot3 (3 mul + 2 add) + 3 scale  = 33
-#   T (hypot) 1; the (s3) factor (l^2, G l^2, div, pow) 4; k_n, k_t, k_p 3         = 8
+#   T (hypot) 1; the (s3) factor (l^2, G l^2, div, pow) 4; the forces and factor as
+#       read from their rows (times the rows' scale, 1 here) 4; k_n, k_t, k_p 3       = 12
 #   _on_hardening_curve (active=None): hypot 1, 1e-12 f_n 1, factor 4, k_p 1,
 #       equilibrium sliding 5, slip (1 - rtol) 2                                   = 14
 #   1e-12 f_n 1; 1/k_n, 1/k_t 2; w/k_t 1; second moment 6 x 3 = 18; m = N n 15;
@@ -259,7 +260,7 @@ def peak_flops(machine: dict) -> tuple[float, str]:
 # 6 x 2 = 84; c_fe 6 x 4 = 24                                                    ~= 550
 _FLOP_PER_PLANE = {
     "contact_forces": 33,
-    "stiffnesses": 8,
+    "stiffnesses": 12,
     "at_yield": 14,
     "moments": 90,
     "void_ratio_part": 43,

@@ -82,6 +82,14 @@ _MJ = np.array([0, 1, 2, 2, 2, 1], dtype=np.int64)
 _MW = np.array([1.0, 1.0, 1.0, _SQRT2, _SQRT2, _SQRT2])
 
 _jit = numba.njit(cache=True, nogil=True)
+# Kernels that neither allocate nor return arrays are compiled without the Numba runtime
+# (NRT), so that Numba does not reference-count their array arguments: with it, every call
+# of such a function increments and decrements (atomically) the count of each array it is
+# given, and so does every loop iteration through a helper that is given an array and has
+# a raise path (a division's ZeroDivisionError), as Numba's refcount pruning cannot remove
+# them across loops and raise paths (they took a fifth of the time of an increment). Numba
+# refuses to compile such a function if it allocates.
+_leaf = numba.njit(cache=True, nogil=True, _nrt=False)
 
 
 def pack_constants(c: ref.Constants) -> np.ndarray:
@@ -101,7 +109,7 @@ def _rule_arrays(rule: IntegrationRule):
 # ----------------------------------------------------------------------------------------
 
 
-@_jit
+@_leaf
 def array_power(x, y):
     """x**y as NumPy evaluates ``array ** scalar`` (sqrt for 0.5, square for 2), so that
     the per-plane powers round as the reference's."""
@@ -112,7 +120,7 @@ def array_power(x, y):
     return x**y
 
 
-@_jit
+@_leaf
 def dot3(x0, x1, x2, y0, y1, y2):
     """x . y of 3-vectors summed as NumPy's einsum sums a contiguous length-3 contraction
     (two SIMD lanes: (x0 y0 + x2 y2) + x1 y1), so that a shear force that is zero up to
@@ -120,31 +128,31 @@ def dot3(x0, x1, x2, y0, y1, y2):
     return (x0 * y0 + x2 * y2) + x1 * y1
 
 
-@_jit
+@_leaf
 def contact_density(e, c):
     """Contact density xi = N l^3 / V at void ratio e, (s18) tied to (xi_ref, e_xi)."""
     return c[C_XI_REF] * c[C_E_XI] * (1.0 + c[C_E_XI]) / (e * (1.0 + e))
 
 
-@_jit
+@_leaf
 def contact_density_log_slope(e):
     """-d ln(xi)/de of (s18): (1 + 2e) / (e (1 + e))."""
     return (1.0 + 2.0 * e) / (e * (1.0 + e))
 
 
-@_jit
+@_leaf
 def critical_void_ratio(p, c):
     """Critical void ratio e_c = e_ref - lambda ln(p'/p_ref), (s9b) with the natural log."""
     return c[C_E_REF] - c[C_LAM] * math.log(p / c[C_P_REF])
 
 
-@_jit
+@_leaf
 def interlocking_friction(e, p, c):
     """tan(phi_p) = (e_c/e)^m tan(phi_mu), (s8)."""
     return (critical_void_ratio(p, c) / e) ** c[C_M] * c[C_TAN_MU]
 
 
-@_jit
+@_leaf
 def contact_forces(sigma, xi, normals, s, t, c, fn, fs, ft):
     """Mean contact force of each plane from stress (static hypothesis), (s13).
 
@@ -168,25 +176,25 @@ def contact_forces(sigma, xi, normals, s, t, c, fn, fs, ft):
         ft[a] = scale * dot3(tr0, tr1, tr2, t[a, 0], t[a, 1], t[a, 2])
 
 
-@_jit
+@_leaf
 def shear_force(fs, ft):
     """T = sqrt(f_s^2 + f_t^2), (s5a)."""
     return math.hypot(fs, ft)
 
 
-@_jit
+@_leaf
 def significant_shear(T, fn):
     """T with round-off (T <= 1e-12 f_n, e.g. under isotropic stress) set to zero."""
     return T if T > 1e-12 * fn else 0.0
 
 
-@_jit
+@_leaf
 def hertz_mindlin_ratio(fn, c):
     """(f_n/(G_g l^2))^n, the factor of (s3)."""
     return array_power(fn / (c[C_GG] * (c[C_L] * c[C_L])), c[C_N])
 
 
-@_jit
+@_leaf
 def scaled_hertz_mindlin_ratio(scale_ratio, b_pow):
     """The factor of (s3) for a force f_n = scale b: (scale/(G_g l^2))^n b^n, with
     ``scale_ratio`` = (scale/(G_g l^2))^n and ``b_pow`` = b^n computed once (the end
@@ -195,26 +203,26 @@ def scaled_hertz_mindlin_ratio(scale_ratio, b_pow):
     return scale_ratio * b_pow
 
 
-@_jit
+@_leaf
 def normal_stiffness(ratio, c):
     """k_n = k_n0 (f_n/(G_g l^2))^n, (s3), from the factor ``ratio``."""
     return c[C_KN0] * ratio
 
 
-@_jit
+@_leaf
 def tangential_stiffness(ratio, c):
     """k_t = k_t0 (f_n/(G_g l^2))^n, (s3), from the factor ``ratio``."""
     return c[C_KT0] * ratio
 
 
-@_jit
+@_leaf
 def elastic_normal_displacement(fn, ratio, c):
     """delta_n^e(f_n) = integral of df_n / k_n(f_n), the exact integral of (s1)-(s3):
     (G_g l^2)^n f_n^(1-n) / (k_n0 (1-n)) = f_n / (k_n0 ratio (1-n))."""
     return fn / (c[C_KN0] * ratio * (1.0 - c[C_N]))
 
 
-@_jit
+@_leaf
 def plastic_stiffness(ratio, c):
     """k_p of (s6): k_p0 (f_n/(G_g l^2))^n (model.md's scaling) or the constant k_p0."""
     if c[C_KP_HERTZ] != 0.0:
@@ -222,13 +230,13 @@ def plastic_stiffness(ratio, c):
     return c[C_KP0]
 
 
-@_jit
+@_leaf
 def hardening(slip, fn, tan_p, kp):
     """kappa = k_p tan(phi_p) Dp / (|f_n| tan(phi_p) + k_p Dp), (s6)."""
     return kp * tan_p * slip / (abs(fn) * tan_p + kp * slip)
 
 
-@_jit
+@_leaf
 def equilibrium_sliding(T, fn, tan_p, kp):
     """Inverse of (s6) on the yield surface T = f_n kappa (4): the sliding Dp at which
     the plane is in equilibrium, Dp = eta f_n tan_p / (k_p (tan_p - eta)), eta = T/f_n.
@@ -239,13 +247,13 @@ def equilibrium_sliding(T, fn, tan_p, kp):
     return T * tan_p / (kp * (tan_p - eta))
 
 
-@_jit
+@_leaf
 def dilatancy(T, fn, tan_0):
     """d(delta_n^p)/d(Dp) = tan(phi_0) - T/f_n, (s7) compression positive."""
     return tan_0 - T / fn
 
 
-@_jit
+@_leaf
 def add_plane_strain(wa, n0, n1, n2, d0, d1, d2, acc):
     """One plane's term of (s11): du_{j,i} = (3/l) sum_a w_a ddelta_{a,j} n_{a,i}, its
     symmetric part accumulated (without the factor 3/l) into acc = (11, 22, 33, 23, 13,
@@ -258,7 +266,7 @@ def add_plane_strain(wa, n0, n1, n2, d0, d1, d2, acc):
     acc[5] += wa * (0.5 * (d1 * n0 + d0 * n1))
 
 
-@_jit
+@_leaf
 def strain_of_sum(acc, c, out):
     """The strain tensor (3/l) acc of :func:`add_plane_strain`'s sums, (s11)."""
     k = 3.0 / c[C_L]
@@ -270,14 +278,14 @@ def strain_of_sum(acc, c, out):
     out[0, 1] = out[1, 0] = k * acc[5]
 
 
-@_jit
+@_leaf
 def normal_displacement(fnq, Tq, d_el, d_slip, c):
     """Normal displacement increment of a plane: the exact elastic part d_el plus the
     dilatancy (s7) of the sliding d_slip at the quadrature forces (fnq, Tq)."""
     return d_el + d_slip * dilatancy(Tq, fnq, c[C_TAN_0])
 
 
-@_jit
+@_leaf
 def plane_displacement(fnq, fsq, ftq, fs0, ft0, fs1, ft1, T1, inv_kt, d_el, d_slip, c):
     """Local displacement increment (d_n, d_s, d_t) of one plane for forces f0 -> f1 and
     sliding increment d_slip. The path integrals of 1/k_t, of the sliding direction and
@@ -302,25 +310,40 @@ def plane_displacement(fnq, fsq, ftq, fs0, ft0, fs1, ft1, T1, inv_kt, d_el, d_sl
 # Increment response
 # ----------------------------------------------------------------------------------------
 
-# rows of the prepared per-plane quantities of an increment (_prepare_start, _prepare_end)
-W_FN0, W_FS0, W_FT0, W_RATIO0, W_DEL0, W_BN1, W_BS1, W_BT1, W_BPOW1 = range(9)
-N_WORK = 9
+# rows of the prepared per-plane quantities of an increment (_prepare_start, _prepare_end),
+# and the shear forces (s5a) of the last end state evaluated (_end_state)
+W_FN0, W_FS0, W_FT0, W_RATIO0, W_DEL0, W_BN1, W_BS1, W_BT1, W_BPOW1, W_T1 = range(10)
+N_WORK = 10
 
 
-@_jit
-def _prepare_start(sigma0, e0, normals, s, t, c, work):
-    """The start of an increment: the forces (s13) at (sigma0, e0), their (s3) factor and
-    elastic normal displacement, into the rows W_FN0 .. W_DEL0 of ``work``."""
-    contact_forces(sigma0, contact_density(e0, c), normals, s, t, c, work[W_FN0], work[W_FS0],
+@_leaf
+def _prepare_forces(sigma, e, normals, s, t, c, work):
+    """The forces (s13) at (sigma, e) and their (s3) factor (NaN or 0 on a plane in
+    tension, as in ``model.tangent``), into the rows W_FN0 .. W_RATIO0 of ``work``."""
+    contact_forces(sigma, contact_density(e, c), normals, s, t, c, work[W_FN0], work[W_FS0],
                    work[W_FT0])  # fmt: skip
     for a in range(normals.shape[0]):
+        work[W_RATIO0, a] = hertz_mindlin_ratio(work[W_FN0, a], c)
+
+
+@_leaf
+def _prepare_start(sigma0, e0, normals, s, t, c, work):
+    """The start of an increment: the forces (s13) at (sigma0, e0), their (s3) factor (1 on
+    a plane in tension) and elastic normal displacement, into the rows W_FN0 .. W_DEL0 of
+    ``work``. Returns whether every plane is in compression (then the rows W_FN0 ..
+    W_RATIO0 are those of :func:`_prepare_forces`)."""
+    _prepare_forces(sigma0, e0, normals, s, t, c, work)
+    compression = True
+    for a in range(normals.shape[0]):
         fn0 = work[W_FN0, a]
-        r0 = hertz_mindlin_ratio(fn0, c) if fn0 > 0.0 else 1.0
-        work[W_RATIO0, a] = r0
-        work[W_DEL0, a] = elastic_normal_displacement(fn0, r0, c)
+        if not fn0 > 0.0:
+            work[W_RATIO0, a] = 1.0
+            compression = False
+        work[W_DEL0, a] = elastic_normal_displacement(fn0, work[W_RATIO0, a], c)
+    return compression
 
 
-@_jit
+@_leaf
 def _prepare_end(sigma1, normals, s, t, c, work):
     """The end of an increment, as far as it does not depend on the end void ratio: the
     tractions b = sigma1.n in the local frame (the end forces are (3 l^2/xi(e1)) b,
@@ -333,21 +356,29 @@ def _prepare_end(sigma1, normals, s, t, c, work):
         work[W_BPOW1, a] = array_power(bn, c[C_N]) if bn > 0.0 else 1.0
 
 
-@_jit
+@_leaf
+def _end_force_scale(e1, c):
+    """The end forces of an increment are sc b, with b = sigma1.n, sc = 3 l^2/xi(e1) (s13);
+    returns sc and (sc/(G_g l^2))^n, the factor of :func:`scaled_hertz_mindlin_ratio`."""
+    sc = 3.0 * (c[C_L] * c[C_L]) / contact_density(e1, c)
+    return sc, array_power(sc / (c[C_GG] * (c[C_L] * c[C_L])), c[C_N])
+
+
+@_leaf
 def _end_state(e1, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip1, deps, acc,
                full=True):  # fmt: skip
     """phi(e1) of the reference: the end-of-increment planes at void ratio e1.
 
-    Fills slip1 and deps (the midpoint-quadrature strain increment); returns (reason,
+    Fills slip1, deps (the midpoint-quadrature strain increment) and the row W_T1 of
+    ``work`` (as far as the planes are evaluated: all of them if OK); returns (reason,
     e_new, max utilisation). ``full=False``: only what e_new needs, the volumetric
     strain (3/l) sum_a w_a d_n,a ((s11) traced: n.s = n.t = 0); deps is not filled."""
     N = normals.shape[0]
-    sc = 3.0 * (c[C_L] * c[C_L]) / contact_density(e1, c)
+    sc, sc_ratio = _end_force_scale(e1, c)
     for a in range(N):
         if not sc * work[W_BN1, a] > 0.0:
             return TENSION, 0.0, 0.0
     tan_p = interlocking_friction(e1, p1, c)
-    sc_ratio = array_power(sc / (c[C_GG] * (c[C_L] * c[C_L])), c[C_N])
     for k in range(6):
         acc[k] = 0.0
     umax = -np.inf
@@ -357,6 +388,7 @@ def _end_state(e1, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, sli
         fs1 = sc * work[W_BS1, a]
         ft1 = sc * work[W_BT1, a]
         T1r = shear_force(fs1, ft1)
+        work[W_T1, a] = T1r
         T1 = significant_shear(T1r, fn1)
         u = T1 / (fn1 * tan_p)
         if not u < 1.0:  # (also catches NaN)
@@ -393,12 +425,11 @@ def _end_state(e1, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, sli
     return OK, e_new, umax
 
 
-@_jit
+@_leaf
 def _start_quadrature_strain(e1, slip0, slip1, work, normals, s, t, w, c, deps_low, acc):
     """The first-order (start-of-increment quadrature) strain increment of the end state
     at void ratio e1 with sliding slip1, for the error estimate."""
-    sc = 3.0 * (c[C_L] * c[C_L]) / contact_density(e1, c)
-    sc_ratio = array_power(sc / (c[C_GG] * (c[C_L] * c[C_L])), c[C_N])
+    sc, sc_ratio = _end_force_scale(e1, c)
     for k in range(6):
         acc[k] = 0.0
     for a in range(normals.shape[0]):
@@ -419,6 +450,67 @@ def _start_quadrature_strain(e1, slip0, slip1, work, normals, s, t, w, c, deps_l
                          dn * normals[a, 1] + ds * s[a, 1] + dt * t[a, 1],
                          dn * normals[a, 2] + ds * s[a, 2] + dt * t[a, 2], acc)  # fmt: skip
     strain_of_sum(acc, c, deps_low)
+
+
+@_leaf
+def _stress_response(sigma0, e0, fe0, slip0, sigma1, fe1, has_guess, e_guess, e_tol, max_iter,
+                     start_prepared, work, normals, s, t, w, c, slip1, deps1, deps_low,
+                     acc):  # fmt: skip
+    """:func:`response_kernel` into slip1, deps1 and deps_low (acc a work array); the start
+    rows of ``work`` prepared here unless ``start_prepared``. Returns (reason, e1,
+    utilisation, iterations); on failure only the reason is meaningful."""
+    p1 = (sigma1[0, 0] + sigma1[1, 1] + sigma1[2, 2]) / 3.0
+    if p1 <= 0.0:
+        return TENSION, e0, 1.0, 0
+    ec1 = critical_void_ratio(p1, c)
+    if ec1 <= 0.0:
+        return CSL, e0, 1.0, 0
+    erosion_factor = (1.0 - fe0) / (1.0 - fe1)
+    if not start_prepared:
+        _prepare_start(sigma0, e0, normals, s, t, c, work)
+    _prepare_end(sigma1, normals, s, t, c, work)
+
+    # secant iteration on r(e) = phi(e) - e, safeguarded by halving towards a good point
+    e_a = e_guess if has_guess else (1.0 + e0) * erosion_factor - 1.0
+    # (the iteration needs only the volumetric strain: full=False, which fills slip1 only;
+    # the accepted trial's end state is evaluated once, at the end)
+    why, enew_a, util_a = _end_state(
+        e_a, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip1, deps1, acc, False
+    )
+    if why != OK:
+        return why, e0, 1.0, 0
+    r_a = enew_a - e_a
+    e_b = enew_a
+    it = 1
+    e_next = 0.0
+    while abs(r_a) > e_tol * (1.0 + abs(e_a)) and it < max_iter:
+        if e_b <= 0.0:
+            return FEEDBACK, e0, 1.0, 0
+        why, enew_b, util_b = _end_state(
+            e_b, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip1, deps1, acc,
+            False,
+        )  # fmt: skip
+        it += 1
+        if why != OK:
+            e_b = 0.5 * (e_a + e_b)
+            continue
+        r_b = enew_b - e_b
+        converged = abs(r_b) <= e_tol * (1.0 + abs(e_b))
+        if not converged:
+            denom = r_b - r_a
+            e_next = e_b - r_b * (e_b - e_a) / denom if denom != 0.0 else enew_b
+        # a <- b (the last good point)
+        e_a, r_a, enew_a, util_a = e_b, r_b, enew_b, util_b
+        if converged:
+            break
+        e_b = e_next
+    if abs(r_a) > e_tol * (1.0 + abs(e_a)):
+        return FEEDBACK, e0, 1.0, 0
+    _why, enew_a, util_a = _end_state(
+        e_a, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip1, deps1, acc
+    )
+    _start_quadrature_strain(e_a, slip0, slip1, work, normals, s, t, w, c, deps_low, acc)
+    return OK, enew_a, util_a, it
 
 
 @_jit
@@ -448,75 +540,21 @@ def response_kernel(
     N = normals.shape[0]
     deps = np.zeros((3, 3))
     deps_low = np.zeros((3, 3))
-    slip_out = np.empty(N)
+    slip1 = np.empty(N)
     active = np.zeros(N, dtype=np.bool_)
-    p1 = (sigma1[0, 0] + sigma1[1, 1] + sigma1[2, 2]) / 3.0
-    if p1 <= 0.0:
-        return TENSION, e0, deps, deps_low, slip_out, active, 1.0, 0
-    ec1 = critical_void_ratio(p1, c)
-    if ec1 <= 0.0:
-        return CSL, e0, deps, deps_low, slip_out, active, 1.0, 0
-    erosion_factor = (1.0 - fe0) / (1.0 - fe1)
     work = np.empty((N_WORK, N))
-    _prepare_start(sigma0, e0, normals, s, t, c, work)
-    _prepare_end(sigma1, normals, s, t, c, work)
-    # two end-of-increment buffers: "a" (last good point) and "b" (trial)
-    slip_a = np.empty(N)
-    slip_b = np.empty(N)
-    deps_a = np.zeros((3, 3))
-    deps_b = np.zeros((3, 3))
     acc = np.empty(6)
-
-    # secant iteration on r(e) = phi(e) - e, safeguarded by halving towards a good point
-    e_a = e_guess if has_guess else (1.0 + e0) * erosion_factor - 1.0
-    # (the iteration needs only the volumetric strain: full=False; the accepted trial's
-    # strain is evaluated once, at the end)
-    why, enew_a, util_a = _end_state(
-        e_a, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip_a, deps_a, acc,
-        False,
-    )  # fmt: skip
+    why, e1, util, it = _stress_response(sigma0, e0, fe0, slip0, sigma1, fe1, has_guess, e_guess,
+                                         e_tol, max_iter, False, work, normals, s, t, w, c,
+                                         slip1, deps, deps_low, acc)  # fmt: skip
     if why != OK:
-        return why, e0, deps, deps_low, slip_out, active, 1.0, 0
-    r_a = enew_a - e_a
-    e_b = enew_a
-    it = 1
-    e_next = 0.0
-    while abs(r_a) > e_tol * (1.0 + abs(e_a)) and it < max_iter:
-        if e_b <= 0.0:
-            return FEEDBACK, e0, deps, deps_low, slip_out, active, 1.0, 0
-        why, enew_b, util_b = _end_state(
-            e_b, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip_b, deps_b, acc,
-            False,
-        )  # fmt: skip
-        it += 1
-        if why != OK:
-            e_b = 0.5 * (e_a + e_b)
-            continue
-        r_b = enew_b - e_b
-        converged = abs(r_b) <= e_tol * (1.0 + abs(e_b))
-        if not converged:
-            denom = r_b - r_a
-            e_next = e_b - r_b * (e_b - e_a) / denom if denom != 0.0 else enew_b
-        # out_a <- out_b
-        e_a, r_a, enew_a, util_a = e_b, r_b, enew_b, util_b
-        slip_a, slip_b = slip_b, slip_a
-        deps_a, deps_b = deps_b, deps_a
-        if converged:
-            break
-        e_b = e_next
-    if abs(r_a) > e_tol * (1.0 + abs(e_a)):
-        return FEEDBACK, e0, deps, deps_low, slip_out, active, 1.0, 0
-    _why, enew_a, util_a = _end_state(
-        e_a, p1, slip0, erosion_factor, e0, work, normals, s, t, w, c, slip_a, deps_a, acc
-    )
-    _start_quadrature_strain(e_a, slip0, slip_a, work, normals, s, t, w, c, deps_low, acc)
+        return why, e0, deps, deps_low, slip1, active, 1.0, 0
     for a in range(N):
-        slip_out[a] = slip_a[a]
-        active[a] = slip_a[a] - slip0[a] > 0.0
-    return OK, enew_a, deps_a, deps_low, slip_out, active, util_a, it
+        active[a] = slip1[a] - slip0[a] > 0.0
+    return OK, e1, deps, deps_low, slip1, active, util, it
 
 
-@_jit
+@_leaf
 def _response_at_end(sigma1, e1, e0, slip0, erosion_factor, work, normals, s, t, w, c, slip1,
                      deps, acc):  # fmt: skip
     """``model.response_at_void_ratio`` without its first-order check, on a ``work`` whose
@@ -582,7 +620,7 @@ def at_yield_kernel(normals, s, t, c, sigma, e, slip, rtol):
     return out
 
 
-@_jit
+@_leaf
 def _on_hardening_curve(T, fn, kp, slip, tan_p, rtol):
     """Whether a plane with shear force T sits on its hardening curve (its sliding is the
     equilibrium one, the inverse of (s6)): loading would make it slide."""
@@ -605,67 +643,68 @@ def plane_utilisation_kernel(normals, s, t, c, sigma, e):
     return out
 
 
-@_jit
-def sym_mandel(n0, n1, n2, v0, v1, v2, out):
-    """Mandel 6-vector of sym(n (x) v): the strain of a plane displacement v on normal n
-    in (s11) (and, transposed, the traction sigma.n of (s13))."""
-    out[0] = n0 * v0
-    out[1] = n1 * v1
-    out[2] = n2 * v2
-    out[3] = (n1 * v2 + n2 * v1) * _INV_SQRT2
-    out[4] = (n0 * v2 + n2 * v0) * _INV_SQRT2
-    out[5] = (n0 * v1 + n1 * v0) * _INV_SQRT2
+@_leaf
+def sym_mandel(n0, n1, n2, v0, v1, v2):
+    """Mandel 6-vector (a tuple) of sym(n (x) v): the strain of a plane displacement v on
+    normal n in (s11) (and, transposed, the traction sigma.n of (s13))."""
+    return (
+        n0 * v0,
+        n1 * v1,
+        n2 * v2,
+        (n1 * v2 + n2 * v1) * _INV_SQRT2,
+        (n0 * v2 + n2 * v0) * _INV_SQRT2,
+        (n0 * v1 + n1 * v0) * _INV_SQRT2,
+    )
 
 
-@_jit
-def tangent_kernel(normals, s, t, w, c, sigma, e, fe, slip, has_active, active_in):
-    """Tangent compliance (s15)-(s16) with the void-ratio and pressure couplings.
-
-    C_ijmp = (9 l / xi) sum_a w_a (k^ep_a)^-1_jp n_i n_m (symmetrised), where
-    (k^ep)^-1 = K_e^-1 + b (x) g on sliding planes (b: flow direction with dilatancy (s7),
-    g: gradient of the equilibrium sliding, the inverse of (s6)); the couplings of
-    tan(phi_p) with p' ((s9b), (s8)) and with e (s8), of xi with e (s18) and of e with
-    eps_v and fe are eliminated exactly (a rank-one update). Returns (C (6,6) Mandel,
-    c_fe (6,), feedback, A (6,6), a_e (6,)), as ``model.tangent``.
-
-    The same sums as the reference, arranged for speed: with N_a the Mandel map
-    v -> sym(n_a (x) v), the plane's global compliance R Dl R^T is
-    (1/k_t) I + (1/k_n - 1/k_t) n n^T + (R b)(R g)^T on a sliding plane, so
-    sum_a w_a N_a R Dl R^T N_a^T needs only the second moment sum (w/k_t) n n^T, the
-    fourth moment sum w (1/k_n - 1/k_t) m m^T (m = N_a n) and one rank-one term per
-    sliding plane.
-    """
-    N = normals.shape[0]
-    lc = c[C_L]
-    p = (sigma[0, 0] + sigma[1, 1] + sigma[2, 2]) / 3.0
-    xi = contact_density(e, c)
-    scale = 3.0 * (lc * lc) / xi
+@_leaf
+def _tangent_couplings(e, p, c):
+    """The scalars of the tangent's couplings at (e, p'): tan(phi_p) (s8), the exponent of
+    k_p in f_n (s6), beta = -d ln(xi)/de (s18), d tan(phi_p)/d sigma_kk through e_c
+    ((s9b), (s8)) and d tan(phi_p)/de (s8)."""
     tan_p = interlocking_friction(e, p, c)
     ec = critical_void_ratio(p, c)
     n_kp = c[C_N] if c[C_KP_HERTZ] != 0.0 else 0.0
     beta = contact_density_log_slope(e)
     kp_press = tan_p * c[C_M] * (-c[C_LAM] / (p * ec)) / 3.0
     k_e = -tan_p * c[C_M] / e
-    k_s = (3.0 / lc) * scale
-    M2 = np.zeros((3, 3))  # sum w / k_t n n^T
-    M4 = np.zeros((6, 6))  # sum w (1/k_n - 1/k_t) m m^T
-    AP = np.zeros((6, 6))  # sum over sliding planes of w (N Rb)(N Rg)^T
-    zp = np.zeros(6)  # sum w N (Rb h) (pressure coupling, times kp_press)
-    aeM = np.zeros(6)  # sum w N dd_de
-    m = np.empty(6)
-    u = np.empty(6)
-    v = np.empty(6)
-    for a in range(N):
+    return tan_p, n_kp, beta, kp_press, k_e
+
+
+@_leaf
+def _tangent_of_rows(normals, s, t, w, c, sigma, e, work, at_end, has_active, active_in, slip,
+                     M2, M4, AP, zp, aeM, AM):  # fmt: skip
+    """The tangent's A (Mandel, into AM) and a_e (into aeM) at (sigma, e) (see
+    :func:`tangent_kernel`), from the contact forces (s13) and their (s3) factors prepared
+    in ``work``: the start rows W_FN0 .. W_RATIO0 (:func:`_prepare_forces`), or with
+    ``at_end`` the end rows of an increment (:func:`_prepare_end`) at its end void ratio
+    e, as :func:`_end_state` (the same up to the round-off of the factor), with the shear
+    forces of the :func:`_end_state` evaluated at e (row W_T1). The planes
+    ``active_in`` slide (has_active), or those on their hardening curve (sliding slip).
+    M2 .. zp are work arrays: M2 = sum w / k_t n n^T, M4 = sum w (1/k_n - 1/k_t) m m^T,
+    AP = sum over sliding planes of w (N Rb)(N Rg)^T, zp = sum w N (Rb h) (the pressure
+    coupling, times kp_press); aeM accumulates sum w N dd_de."""
+    lc = c[C_L]
+    p = (sigma[0, 0] + sigma[1, 1] + sigma[2, 2]) / 3.0
+    if at_end:
+        scale, ratio_scale = _end_force_scale(e, c)
+        r_f, f_scale, r_ratio = W_BN1, scale, W_BPOW1
+    else:
+        scale = 3.0 * (lc * lc) / contact_density(e, c)
+        r_f, f_scale, r_ratio, ratio_scale = W_FN0, 1.0, W_RATIO0, 1.0
+    tan_p, n_kp, beta, kp_press, k_e = _tangent_couplings(e, p, c)
+    M2[:, :] = 0.0
+    M4[:, :] = 0.0
+    AP[:, :] = 0.0
+    zp[:] = 0.0
+    aeM[:] = 0.0
+    for a in range(normals.shape[0]):
         n0, n1, n2 = normals[a, 0], normals[a, 1], normals[a, 2]
-        # contact forces (s13), as contact_forces
-        tr0 = n0 * sigma[0, 0] + n1 * sigma[1, 0] + n2 * sigma[2, 0]
-        tr1 = n0 * sigma[0, 1] + n1 * sigma[1, 1] + n2 * sigma[2, 1]
-        tr2 = n0 * sigma[0, 2] + n1 * sigma[1, 2] + n2 * sigma[2, 2]
-        fn = scale * dot3(tr0, tr1, tr2, n0, n1, n2)
-        fs = scale * dot3(tr0, tr1, tr2, s[a, 0], s[a, 1], s[a, 2])
-        ft = scale * dot3(tr0, tr1, tr2, t[a, 0], t[a, 1], t[a, 2])
-        T = shear_force(fs, ft)
-        ratio = hertz_mindlin_ratio(fn, c)
+        fn = f_scale * work[r_f, a]
+        fs = f_scale * work[r_f + 1, a]
+        ft = f_scale * work[r_f + 2, a]
+        ratio = scaled_hertz_mindlin_ratio(ratio_scale, work[r_ratio, a])
+        T = work[W_T1, a] if at_end else shear_force(fs, ft)
         kn = normal_stiffness(ratio, c)
         kt = tangential_stiffness(ratio, c)
         kp = plastic_stiffness(ratio, c)
@@ -685,7 +724,7 @@ def tangent_kernel(normals, s, t, w, c, sigma, e, fe, slip, has_active, active_i
         M2[0, 1] += ct * n0 * n1
         M2[0, 2] += ct * n0 * n2
         M2[1, 2] += ct * n1 * n2
-        sym_mandel(n0, n1, n2, n0, n1, n2, m)
+        m = sym_mandel(n0, n1, n2, n0, n1, n2)
         cn = wa * (ikn - ikt)
         for I in range(6):
             mI = cn * m[I]
@@ -719,12 +758,12 @@ def tangent_kernel(normals, s, t, w, c, sigma, e, fe, slip, has_active, active_i
             rg0 = n0 * g0 + s[a, 0] * g1 + t[a, 0] * g2
             rg1 = n1 * g0 + s[a, 1] * g1 + t[a, 1] * g2
             rg2 = n2 * g0 + s[a, 2] * g1 + t[a, 2] * g2
-            sym_mandel(n0, n1, n2, rb0, rb1, rb2, u)
-            sym_mandel(n0, n1, n2, rg0, rg1, rg2, v)
+            u = sym_mandel(n0, n1, n2, rb0, rb1, rb2)
+            vg = sym_mandel(n0, n1, n2, rg0, rg1, rg2)
             for I in range(6):
                 uI = wa * u[I]
                 for J in range(6):
-                    AP[I, J] += uI * v[J]
+                    AP[I, J] += uI * vg[J]
             gf = g0 * fn + g1 * fs + g2 * ft
             x0 += b0 * gf
             x1 += b1 * gf
@@ -735,25 +774,26 @@ def tangent_kernel(normals, s, t, w, c, sigma, e, fe, slip, has_active, active_i
                 zp[I] += hp * u[I]
         else:
             he = 0.0
+            u = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         # void-ratio part: dd/de = beta (R Dl R^T) f + (R b) h k_e
         d0 = x0 * n0 + x1 * s[a, 0] + x2 * t[a, 0]
         d1 = x0 * n1 + x1 * s[a, 1] + x2 * t[a, 1]
         d2 = x0 * n2 + x1 * s[a, 2] + x2 * t[a, 2]
-        sym_mandel(n0, n1, n2, d0, d1, d2, v)
+        vd = sym_mandel(n0, n1, n2, d0, d1, d2)
         bw = wa * beta
         for I in range(6):
-            aeM[I] += bw * v[I]
+            aeM[I] += bw * vd[I]
         if act:
             for I in range(6):
                 aeM[I] += he * u[I]
     # assemble AM = k_s (sum w/k_t P_a + M4 + AP) + (3/l) zp (x) [1 1 1 0 0 0]
+    k_s = (3.0 / lc) * scale
     M2[1, 0] = M2[0, 1]
     M2[2, 0] = M2[0, 2]
     M2[2, 1] = M2[1, 2]
     for I in range(6):
         for J in range(I):
             M4[I, J] = M4[J, I]
-    AM = np.empty((6, 6))
     for I in range(6):
         i, j = _MI[I], _MJ[I]
         for J in range(6):
@@ -770,17 +810,56 @@ def tangent_kernel(normals, s, t, w, c, sigma, e, fe, slip, has_active, active_i
             AM[I, J] += (3.0 / lc) * zp[I]
     for I in range(6):
         aeM[I] *= 3.0 / lc
+
+
+@_leaf
+def _compliance(AM, aeM, e, fe, C, c_fe):
+    """The compliance of the tangent from A and a_e, e eliminated (a rank-one update):
+    C = A - (1 + e)/feedback a_e (x) tr(A) (into C), c_fe = (1 + e) a_e / ((1 - fe)
+    feedback) (into c_fe); returns feedback = 1 + (1 + e) tr(a_e)."""
     tr_ae = aeM[0] + aeM[1] + aeM[2]
     feedback = 1.0 + (1.0 + e) * tr_ae
     fac = (1.0 + e) / feedback
-    C = np.empty((6, 6))
     for J in range(6):
         tr_A = AM[0, J] + AM[1, J] + AM[2, J]
         for I in range(6):
             C[I, J] = AM[I, J] - fac * (aeM[I] * tr_A)
-    c_fe = np.empty(6)
     for I in range(6):
         c_fe[I] = aeM[I] * (1.0 + e) / ((1.0 - fe) * feedback)
+    return feedback
+
+
+@_jit
+def tangent_kernel(normals, s, t, w, c, sigma, e, fe, slip, has_active, active_in):
+    """Tangent compliance (s15)-(s16) with the void-ratio and pressure couplings.
+
+    C_ijmp = (9 l / xi) sum_a w_a (k^ep_a)^-1_jp n_i n_m (symmetrised), where
+    (k^ep)^-1 = K_e^-1 + b (x) g on sliding planes (b: flow direction with dilatancy (s7),
+    g: gradient of the equilibrium sliding, the inverse of (s6)); the couplings of
+    tan(phi_p) with p' ((s9b), (s8)) and with e (s8), of xi with e (s18) and of e with
+    eps_v and fe are eliminated exactly (a rank-one update). Returns (C (6,6) Mandel,
+    c_fe (6,), feedback, A (6,6), a_e (6,)), as ``model.tangent``.
+
+    The same sums as the reference, arranged for speed (:func:`_tangent_of_rows`): with
+    N_a the Mandel map v -> sym(n_a (x) v), the plane's global compliance R Dl R^T is
+    (1/k_t) I + (1/k_n - 1/k_t) n n^T + (R b)(R g)^T on a sliding plane, so
+    sum_a w_a N_a R Dl R^T N_a^T needs only the second moment sum (w/k_t) n n^T, the
+    fourth moment sum w (1/k_n - 1/k_t) m m^T (m = N_a n) and one rank-one term per
+    sliding plane.
+    """
+    work = np.empty((N_WORK, normals.shape[0]))
+    _prepare_forces(sigma, e, normals, s, t, c, work)
+    M2 = np.empty((3, 3))
+    M4 = np.empty((6, 6))
+    AP = np.empty((6, 6))
+    zp = np.empty(6)
+    AM = np.empty((6, 6))
+    aeM = np.empty(6)
+    _tangent_of_rows(normals, s, t, w, c, sigma, e, work, False, has_active, active_in, slip, M2,
+                     M4, AP, zp, aeM, AM)  # fmt: skip
+    C = np.empty((6, 6))
+    c_fe = np.empty(6)
+    feedback = _compliance(AM, aeM, e, fe, C, c_fe)
     return C, c_fe, feedback, AM, aeM
 
 
@@ -789,14 +868,14 @@ def tangent_kernel(normals, s, t, w, c, sigma, e, fe, slip, has_active, active_i
 # ----------------------------------------------------------------------------------------
 
 
-@_jit
+@_leaf
 def to_mandel3(a, out):
     """Symmetric 3x3 -> Mandel 6-vector, as ``tensors.to_mandel`` (a[i, j] * w)."""
     for k in range(6):
         out[k] = a[_MI[k], _MJ[k]] * _MW[k]
 
 
-@_jit
+@_leaf
 def from_mandel3(v, out):
     """Mandel 6-vector -> symmetric 3x3, as ``tensors.from_mandel`` (v / w)."""
     for k in range(6):
@@ -805,7 +884,15 @@ def from_mandel3(v, out):
         out[_MJ[k], _MI[k]] = x
 
 
-@_jit
+@_leaf
+def copy_into(dst, src):
+    """dst[...] = src for two C-contiguous arrays of the same shape (without the runtime
+    that NumPy's slice assignment needs in Numba)."""
+    for i in range(src.size):
+        dst.flat[i] = src.flat[i]
+
+
+@_leaf
 def norm_flat(a):
     """Euclidean (Frobenius) norm, summed in index order (``np.linalg.norm``)."""
     acc = 0.0
@@ -814,7 +901,7 @@ def norm_flat(a):
     return math.sqrt(acc)
 
 
-@_jit
+@_leaf
 def all_finite(a):
     for x in a.flat:
         if not math.isfinite(x):
@@ -822,14 +909,12 @@ def all_finite(a):
     return True
 
 
-@_jit
-def gauss_solve(A, b, x):
-    """Solve A x = b (n x n) by Gaussian elimination with partial pivoting (the first
-    largest |pivot| of the column, as LAPACK's getrf). A and b are not modified.
+@_leaf
+def gauss_solve(M, y, x):
+    """Solve M x = y (n x n) by Gaussian elimination with partial pivoting (the first
+    largest |pivot| of the column, as LAPACK's getrf), overwriting M and y.
     Returns False for an exactly zero pivot (LAPACK's "singular matrix")."""
-    n = A.shape[0]
-    M = A.copy()
-    y = b.copy()
+    n = M.shape[0]
     for k in range(n):
         piv = k
         big = abs(M[k, k])
@@ -862,7 +947,7 @@ def gauss_solve(A, b, x):
     return True
 
 
-@_jit
+@_leaf
 def _mixed_jacobian(P, Q, A, a_e, k, J):
     """The 7x7 Jacobian of ``MaterialPoint._solve_mixed`` (constraints; e1 - e(eps))."""
     for i in range(6):
@@ -880,7 +965,7 @@ def _mixed_jacobian(P, Q, A, a_e, k, J):
     J[6, 6] = 1.0 + k * (a_e[0] + a_e[1] + a_e[2])
 
 
-@_jit
+@_leaf
 def _constraint_residual(P, Q, r, ds, deps, p0, Rc):
     """``material_point.constraint_residual``; also fills Rc = P ds + Q deps - r."""
     s_sig = norm_flat(ds) + 1e-9 * p0
@@ -901,6 +986,271 @@ def _constraint_residual(P, Q, r, ds, deps, p0, Rc):
         if not v <= out:
             out = v
     return out
+
+
+@_leaf
+def norm_of_difference(a, b):
+    """||a - b|| of two 2-d arrays, summed in index order (``np.linalg.norm(a - b)``)."""
+    acc = 0.0
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            d = a[i, j] - b[i, j]
+            acc += d * d
+    return math.sqrt(acc)
+
+
+@_jit
+def _failed(why, e0, N):
+    """The outcome of :func:`integrate_kernel` for a failed increment (reason ``why``)."""
+    z6 = np.zeros(6)
+    z33 = np.zeros((3, 3))
+    return ST_FAILED, why, z33, z33, e0, np.zeros(N), np.inf, 0.25, 0, np.inf, z6, z6, 1.0
+
+
+# the work arrays of one increment (_workspace, _integrate), by shape: rows of the
+# 6-vectors, 6x6 and 3x3 matrices and per-plane vectors
+V6_SIG0, V6_SIGM, V6_ZP, V6_AEM, V6_CFE, V6_RC, V6_DM, V6_DS, V6_BEST_DS = range(9)
+V6_BEST_DM, V6_ACC, V6_R = 9, 10, 11
+N_V6 = 12
+M66_M4, M66_AP, M66_A, M66_C, M66_P = range(5)
+N_M66 = 5
+M33_M2, M33_SIG, M33_BEST_SIG, M33_DEPS_A, M33_DEPS_B = range(5)
+N_M33 = 5
+VN_SLIP_A, VN_SLIP_B = range(2)
+N_VN = 2
+
+
+@_jit
+def _workspace(N):
+    """The work arrays of :func:`_integrate` for N planes (the same for any number of its
+    calls): (v6, m66, m33, vN, work, active, J, v7)."""
+    return (
+        np.empty((N_V6, 6)),
+        np.empty((N_M66, 6, 6)),
+        np.empty((N_M33, 3, 3)),
+        np.empty((N_VN, N)),
+        np.empty((N_WORK, N)),
+        np.empty(N, dtype=np.bool_),
+        np.empty((7, 7)),
+        np.empty((3, 7)),
+    )
+
+
+@_leaf
+def _integrate(normals, s, t, w, c, sigma0, eps0, e0, fe0, slip0, P, Q, r, dfe, stol, eps_abs,
+               newton_tol, newton_max_iter, e_tol, e_max_iter, newton_accept, ws, sig1, eps1,
+               slip1, dsM, depsM):  # fmt: skip
+    """:func:`integrate_kernel` with the work arrays ``ws`` (:func:`_workspace`), into
+    sig1, eps1, slip1, dsM and depsM. Returns (status, reason, e1, err, factor,
+    iterations, residual, utilisation); on failure only status and reason are meaningful
+    (the outputs are not)."""
+    v6, m66, m33, vN, work, act, J, v7 = ws
+    N = normals.shape[0]
+    fe1 = fe0 + dfe
+    sig0 = v6[V6_SIG0]
+    to_mandel3(sigma0, sig0)
+    p0 = max((sigma0[0, 0] + sigma0[1, 1] + sigma0[2, 2]) / 3.0, 1.0)
+    sigM = v6[V6_SIGM]  # a trial's sig0 + dsigma
+    acc = v6[V6_ACC]
+    # the tangent's work arrays, A and a_e (:func:`_tangent_of_rows`), C and c_fe
+    M2 = m33[M33_M2]
+    M4 = m66[M66_M4]
+    AP = m66[M66_AP]
+    zp = v6[V6_ZP]
+    AM = m66[M66_A]
+    aeM = v6[V6_AEM]
+    CM = m66[M66_C]
+    c_fe = v6[V6_CFE]
+    # the start of the increment (the same for every trial of the mixed Newton); with a
+    # plane in tension, the tangent's (s3) factors, which make it fail (NaN, or a division
+    # by zero) as model.tangent
+    if not _prepare_start(sigma0, e0, normals, s, t, c, work):
+        _prepare_forces(sigma0, e0, normals, s, t, c, work)
+    # the initial tangent (A0 = AM, a_e0 = aeM)
+    _tangent_of_rows(normals, s, t, w, c, sigma0, e0, work, False, False, act, slip0, M2, M4, AP,
+                     zp, aeM, AM)  # fmt: skip
+    _compliance(AM, aeM, e0, fe0, CM, c_fe)
+    if not all_finite(AM):
+        return ST_FAILED, SINGULAR, e0, np.inf, 0.25, 0, np.inf, 1.0
+    stress_driven = True
+    for q in Q.flat:
+        if q != 0.0:
+            stress_driven = False
+            break
+    it = 0
+    resid = 0.0
+    deps = m33[M33_DEPS_A]
+    deps_chk = m33[M33_DEPS_B]
+    if stress_driven:
+        Pc = m66[M66_P]
+        rc = v6[V6_R]
+        copy_into(Pc, P)
+        copy_into(rc, r)
+        if not gauss_solve(Pc, rc, dsM) or not all_finite(dsM):
+            return ST_FAILED, NONFINITE, e0, np.inf, 0.25, 0, np.inf, 1.0
+        if not (all_finite(CM) and all_finite(c_fe)):
+            return ST_FAILED, NONFINITE, e0, np.inf, 0.25, 0, np.inf, 1.0
+        tr_pred = 0.0
+        for I in range(3):
+            row = 0.0
+            for col in range(6):
+                row += CM[I, col] * dsM[col]
+            tr_pred += row + c_fe[I] * dfe
+        e_guess = (1.0 + e0) * (1.0 - tr_pred) * (1.0 - fe0) / (1.0 - fe1) - 1.0
+        if not math.isfinite(e_guess):
+            return ST_FAILED, NONFINITE, e0, np.inf, 0.25, 0, np.inf, 1.0
+        for i in range(6):
+            sigM[i] = sig0[i] + dsM[i]
+        from_mandel3(sigM, sig1)
+        why, e1, util, _it = _stress_response(sigma0, e0, fe0, slip0, sig1, fe1, True, e_guess,
+                                              e_tol, e_max_iter, True, work, normals, s, t, w, c,
+                                              slip1, deps, deps_chk, acc)  # fmt: skip
+        if why != OK:
+            return ST_FAILED, why, e0, np.inf, 0.25, 0, np.inf, 1.0
+        to_mandel3(deps, depsM)
+    else:
+        k = (1.0 + e0) * (1.0 - fe0) / (1.0 - fe1)
+        rhs = v7[0]
+        x = v7[1]
+        step = v7[2]
+        if not (all_finite(aeM) and math.isfinite(k)):
+            return ST_FAILED, NONFINITE, e0, np.inf, 0.25, 0, np.inf, 1.0
+        _mixed_jacobian(P, Q, AM, aeM, k, J)
+        for i in range(6):
+            rhs[i] = r[i]
+        rhs[6] = k - 1.0 - e0
+        if not gauss_solve(J, rhs, x):
+            return ST_FAILED, SINGULAR, e0, np.inf, 0.25, 0, np.inf, 1.0
+        for i in range(7):
+            if math.isnan(x[i]):  # LAPACK's invalid -> LinAlgError
+                return ST_FAILED, SINGULAR, e0, np.inf, 0.25, 0, np.inf, 1.0
+        ds_it = v6[V6_DS]
+        for i in range(6):
+            ds_it[i] = x[i]
+        e_it = e0 + x[6]
+        # a trial's end state goes into the "cur" buffers, the best trial's stays in the
+        # "best" ones (swapped when a trial becomes the best)
+        deps_cur = deps_chk
+        deps_best = deps
+        slip_cur = vN[VN_SLIP_A]
+        slip_best = vN[VN_SLIP_B]
+        has_best = False
+        best_resid = np.inf
+        best_ds = v6[V6_BEST_DS]
+        best_e = e_it
+        best_util = 1.0
+        best_depsM = v6[V6_BEST_DM]
+        best_sig = m33[M33_BEST_SIG]
+        stalled = 0
+        have_step = False
+        step[:] = 0.0
+        Rc = v6[V6_RC]
+        dM = v6[V6_DM]
+        sig_it = m33[M33_SIG]
+        # (the first-order check of the error estimate is only needed at the accepted trial)
+        erosion_factor = (1.0 - fe0) / (1.0 - fe1)
+        work_is_best = False
+        while True:
+            for i in range(6):
+                sigM[i] = sig0[i] + ds_it[i]
+            from_mandel3(sigM, sig_it)
+            trial_slip = slip_cur
+            work_is_best = False  # this trial overwrites the end rows of work
+            why, e_impl, util = _response_at_end(
+                sig_it, e_it, e0, slip0, erosion_factor, work, normals, s, t, w, c, trial_slip,
+                deps_cur, acc,
+            )  # fmt: skip
+            if why != OK:
+                # the trial went past a limit of the planes: damp the last correction
+                if not have_step or it >= newton_max_iter:
+                    return ST_FAILED, why, e0, np.inf, 0.25, 0, np.inf, 1.0
+                for i in range(7):
+                    step[i] = 0.5 * step[i]  # back off half of the last correction
+                for i in range(6):
+                    ds_it[i] = ds_it[i] - step[i]
+                e_it = e_it - step[6]
+                it += 1
+                continue
+            to_mandel3(deps_cur, dM)
+            cres = _constraint_residual(P, Q, r, ds_it, dM, p0, Rc)
+            Re = e_it - e_impl
+            er = abs(Re) / (1.0 + e_it)
+            res_it = er if er > cres else cres
+            if not math.isfinite(res_it):
+                return ST_FAILED, NONFINITE, e0, np.inf, 0.25, 0, np.inf, 1.0
+            if not has_best or res_it < 0.1 * best_resid:
+                stalled = 0
+            else:
+                stalled += 1
+            if not has_best or res_it < best_resid:
+                has_best = True
+                best_resid = res_it
+                copy_into(best_ds, ds_it)
+                best_e = e_it
+                deps_best, deps_cur = deps_cur, deps_best
+                slip_best, slip_cur = slip_cur, slip_best
+                copy_into(best_sig, sig_it)
+                work_is_best = True
+                best_util = util
+                copy_into(best_depsM, dM)
+            if res_it <= newton_tol:
+                break
+            if (stalled >= 4 or it >= newton_max_iter) and best_resid <= newton_accept:
+                break
+            if it >= newton_max_iter:
+                return ST_FAILED, NEWTON, e0, np.inf, 0.25, 0, np.inf, 1.0
+            for a in range(N):
+                act[a] = trial_slip[a] - slip0[a] > 0.0
+            # the tangent at the trial (A1 = AM, a_e1 = aeM)
+            _tangent_of_rows(normals, s, t, w, c, sig_it, e_it, work, True, True, act,
+                             trial_slip, M2, M4, AP, zp, aeM, AM)  # fmt: skip
+            _compliance(AM, aeM, e_it, fe1, CM, c_fe)
+            if not (all_finite(AM) and all_finite(aeM)):
+                return ST_FAILED, NONFINITE, e0, np.inf, 0.25, 0, np.inf, 1.0
+            _mixed_jacobian(P, Q, AM, aeM, k, J)
+            for i in range(6):
+                rhs[i] = Rc[i]
+            rhs[6] = Re
+            if not gauss_solve(J, rhs, x):
+                return ST_FAILED, SINGULAR, e0, np.inf, 0.25, 0, np.inf, 1.0
+            for i in range(7):
+                if math.isnan(x[i]):
+                    return ST_FAILED, SINGULAR, e0, np.inf, 0.25, 0, np.inf, 1.0
+            for i in range(7):
+                step[i] = -x[i]
+            have_step = True
+            if not all_finite(step):
+                return ST_FAILED, NEWTON, e0, np.inf, 0.25, 0, np.inf, 1.0
+            for i in range(6):
+                ds_it[i] = ds_it[i] + step[i]
+            e_it = e_it + step[6]
+            it += 1
+        resid = best_resid
+        e1 = best_e
+        deps = deps_best
+        deps_chk = deps_cur  # (free now)
+        copy_into(slip1, slip_best)
+        copy_into(dsM, best_ds)
+        copy_into(depsM, best_depsM)
+        if not work_is_best:  # a later trial overwrote the best one's end rows
+            _prepare_end(best_sig, normals, s, t, c, work)
+        _start_quadrature_strain(e1, slip0, slip1, work, normals, s, t, w, c, deps_chk, acc)
+        util = best_util
+        for i in range(6):
+            sigM[i] = sig0[i] + dsM[i]
+        from_mandel3(sigM, sig1)
+    for i in range(3):
+        for j in range(3):
+            eps1[i, j] = eps0[i, j] + deps[i, j]
+    eps_scale = max(norm_flat(eps1), eps_abs)
+    err = norm_of_difference(deps, deps_chk) / eps_scale
+    factor = 0.9 * math.sqrt(stol / err) if err > 0.0 else 4.0
+    factor = min(4.0, max(0.1, factor))
+    status = ST_OK if err <= stol else ST_UNRELIABLE
+    # integrate_safe: a non-finite end state is a failure
+    if not (all_finite(sig1) and all_finite(eps1) and math.isfinite(e1) and all_finite(slip1)):
+        return ST_FAILED, NONFINITE, e0, np.inf, 0.25, 0, np.inf, 1.0
+    return status, OK, e1, err, factor, it, resid, util
 
 
 @_jit
@@ -939,212 +1289,19 @@ def integrate_kernel(
     dsigma_M, deps_M, utilisation); on failure only status and reason are meaningful.
     """
     N = normals.shape[0]
-    fe1 = fe0 + dfe
-    sig0 = np.empty(6)
-    to_mandel3(sigma0, sig0)
-    p0 = max((sigma0[0, 0] + sigma0[1, 1] + sigma0[2, 2]) / 3.0, 1.0)
-    z6 = np.zeros(6)
-    z33 = np.zeros((3, 3))
-    zN = np.zeros(N)
-    C0, cfe0, _fb0, A0, ae0 = tangent_kernel(
-        normals, s, t, w, c, sigma0, e0, fe0, slip0, False, np.zeros(N, dtype=np.bool_)
-    )
-    if not all_finite(A0):
-        return ST_FAILED, SINGULAR, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-    stress_driven = True
-    for q in Q.flat:
-        if q != 0.0:
-            stress_driven = False
-            break
-    it = 0
-    resid = 0.0
     sig1 = np.empty((3, 3))
+    eps1 = np.empty((3, 3))
+    slip1 = np.empty(N)
     ds = np.empty(6)
-    depsM = np.empty(6)
-    if stress_driven:
-        if not gauss_solve(P, r, ds) or not all_finite(ds):
-            return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-        if not (all_finite(C0) and all_finite(cfe0)):
-            return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-        tr_pred = 0.0
-        for I in range(3):
-            acc = 0.0
-            for J in range(6):
-                acc += C0[I, J] * ds[J]
-            tr_pred += acc + cfe0[I] * dfe
-        e_guess = (1.0 + e0) * (1.0 - tr_pred) * (1.0 - fe0) / (1.0 - fe1) - 1.0
-        if not math.isfinite(e_guess):
-            return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-        v = sig0 + ds
-        from_mandel3(v, sig1)
-        why, e1, deps, deps_chk, slip1, _act, util, _it = response_kernel(
-            normals,
-            s,
-            t,
-            w,
-            c,
-            sigma0,
-            e0,
-            fe0,
-            slip0,
-            sig1,
-            fe1,
-            True,
-            e_guess,
-            e_tol,
-            e_max_iter,
-        )
-        if why != OK:
-            return ST_FAILED, why, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-        to_mandel3(deps, depsM)
-    else:
-        k = (1.0 + e0) * (1.0 - fe0) / (1.0 - fe1)
-        J = np.empty((7, 7))
-        rhs = np.empty(7)
-        x = np.empty(7)
-        if not (all_finite(ae0) and math.isfinite(k)):
-            return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-        _mixed_jacobian(P, Q, A0, ae0, k, J)
-        for i in range(6):
-            rhs[i] = r[i]
-        rhs[6] = k - 1.0 - e0
-        if not gauss_solve(J, rhs, x):
-            return ST_FAILED, SINGULAR, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-        for i in range(7):
-            if math.isnan(x[i]):  # LAPACK's invalid -> LinAlgError
-                return ST_FAILED, SINGULAR, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-        ds_it = x[:6].copy()
-        e_it = e0 + x[6]
-        has_best = False
-        best_resid = np.inf
-        best_ds = ds_it
-        best_e = e_it
-        best_deps = z33
-        best_slip = zN
-        best_util = 1.0
-        best_depsM = z6
-        best_sig = np.zeros((3, 3))
-        stalled = 0
-        have_step = False
-        step = np.zeros(7)
-        Rc = np.empty(6)
-        dM = np.empty(6)
-        sig_it = np.empty((3, 3))
-        act = np.empty(N, dtype=np.bool_)
-        # the start of the increment is the same for every trial; the first-order check
-        # of the error estimate is only needed at the accepted trial
-        work = np.empty((N_WORK, N))
-        acc = np.empty(6)
-        _prepare_start(sigma0, e0, normals, s, t, c, work)
-        erosion_factor = (1.0 - fe0) / (1.0 - fe1)
-        work_is_best = False
-        while True:
-            from_mandel3(sig0 + ds_it, sig_it)
-            deps = np.zeros((3, 3))
-            slip1 = np.empty(N)
-            work_is_best = False  # this trial overwrites the end rows of work
-            why, e_impl, util = _response_at_end(
-                sig_it, e_it, e0, slip0, erosion_factor, work, normals, s, t, w, c, slip1,
-                deps, acc,
-            )  # fmt: skip
-            if why != OK:
-                # the trial went past a limit of the planes: damp the last correction
-                if not have_step or it >= newton_max_iter:
-                    return ST_FAILED, why, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-                for i in range(7):
-                    step[i] = 0.5 * step[i]  # back off half of the last correction
-                ds_it = ds_it - step[:6]
-                e_it = e_it - step[6]
-                it += 1
-                continue
-            to_mandel3(deps, dM)
-            cres = _constraint_residual(P, Q, r, ds_it, dM, p0, Rc)
-            Re = e_it - e_impl
-            er = abs(Re) / (1.0 + e_it)
-            res_it = er if er > cres else cres
-            if not math.isfinite(res_it):
-                return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-            if not has_best or res_it < 0.1 * best_resid:
-                stalled = 0
-            else:
-                stalled += 1
-            if not has_best or res_it < best_resid:
-                has_best = True
-                best_resid = res_it
-                best_ds = ds_it.copy()
-                best_e = e_it
-                best_deps = deps
-                best_sig[:, :] = sig_it
-                work_is_best = True
-                best_slip = slip1
-                best_util = util
-                best_depsM = dM.copy()
-            if res_it <= newton_tol:
-                break
-            if (stalled >= 4 or it >= newton_max_iter) and best_resid <= newton_accept:
-                break
-            if it >= newton_max_iter:
-                return ST_FAILED, NEWTON, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-            for a in range(N):
-                act[a] = slip1[a] - slip0[a] > 0.0
-            _C, _cfe, _fb, A1, ae1 = tangent_kernel(
-                normals, s, t, w, c, sig_it, e_it, fe1, slip1, True, act
-            )
-            if not (all_finite(A1) and all_finite(ae1)):
-                return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-            _mixed_jacobian(P, Q, A1, ae1, k, J)
-            for i in range(6):
-                rhs[i] = Rc[i]
-            rhs[6] = Re
-            if not gauss_solve(J, rhs, x):
-                return ST_FAILED, SINGULAR, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-            for i in range(7):
-                if math.isnan(x[i]):
-                    return (
-                        ST_FAILED,
-                        SINGULAR,
-                        z33,
-                        z33,
-                        e0,
-                        zN,
-                        np.inf,
-                        0.25,
-                        0,
-                        np.inf,
-                        z6,
-                        z6,
-                        1.0,
-                    )
-            for i in range(7):
-                step[i] = -x[i]
-            have_step = True
-            if not all_finite(step):
-                return ST_FAILED, NEWTON, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-            ds_it = ds_it + step[:6]
-            e_it = e_it + step[6]
-            it += 1
-        resid = best_resid
-        ds = best_ds
-        e1 = best_e
-        deps = best_deps
-        slip1 = best_slip
-        if not work_is_best:  # a later trial overwrote the best one's end rows
-            _prepare_end(best_sig, normals, s, t, c, work)
-        deps_chk = np.zeros((3, 3))
-        _start_quadrature_strain(e1, slip0, slip1, work, normals, s, t, w, c, deps_chk, acc)
-        util = best_util
-        depsM = best_depsM
-        from_mandel3(sig0 + ds, sig1)
-    eps1 = eps0 + deps
-    eps_scale = max(norm_flat(eps1), eps_abs)
-    err = norm_flat(deps - deps_chk) / eps_scale
-    factor = 0.9 * math.sqrt(stol / err) if err > 0.0 else 4.0
-    factor = min(4.0, max(0.1, factor))
-    status = ST_OK if err <= stol else ST_UNRELIABLE
-    # integrate_safe: a non-finite end state is a failure
-    if not (all_finite(sig1) and all_finite(eps1) and math.isfinite(e1) and all_finite(slip1)):
-        return ST_FAILED, NONFINITE, z33, z33, e0, zN, np.inf, 0.25, 0, np.inf, z6, z6, 1.0
-    return status, OK, sig1, eps1, e1, slip1, err, factor, it, resid, ds, depsM, util
+    deps = np.empty(6)
+    status, why, e1, err, factor, it, resid, util = _integrate(
+        normals, s, t, w, c, sigma0, eps0, e0, fe0, slip0, P, Q, r, dfe, stol, eps_abs,
+        newton_tol, newton_max_iter, e_tol, e_max_iter, newton_accept, _workspace(N), sig1,
+        eps1, slip1, ds, deps,
+    )  # fmt: skip
+    if status == ST_FAILED:
+        return _failed(why, e0, N)
+    return status, OK, sig1, eps1, e1, slip1, err, factor, it, resid, ds, deps, util
 
 
 # ----------------------------------------------------------------------------------------
@@ -1161,7 +1318,7 @@ def _grow(a, n):
     return b
 
 
-@_jit
+@_leaf
 def _matvec_add(P, x, Q, y, out):
     """out = P x + Q y (6x6 matrices, 6-vectors), summed in index order."""
     for i in range(6):
@@ -1206,8 +1363,9 @@ def substep_kernel(
     The totals aimed at carry the residual a substep leaves to the next (goal0); a
     substep is rejected when it failed or is unreliable above h_min, and h is resized by
     the step factor (0.25 after a failure); the loop fails below h_min or after
-    max_substeps trials. The integrate_safe of each substep is :func:`integrate_kernel`,
-    with an exception of its arithmetic (a division by zero) taken as NONFINITE.
+    max_substeps trials. The integrate_safe of each substep is :func:`integrate_kernel`
+    (:func:`_integrate`), with an exception of its arithmetic (a division by zero) taken
+    as NONFINITE.
 
     Returns (fail, n, t_a, t_b, d2W, d2W_norm, sigma, eps, e, fe, slip, h_next,
     rejected, iterations, max_residual, min_h): fail a code of LOOP_REASONS (0: done),
@@ -1234,6 +1392,13 @@ def substep_kernel(
     goal0 = np.empty(6)
     cur = np.empty(6)
     rhs = np.empty(6)
+    # the work arrays and the end state of a substep (_integrate)
+    ws = _workspace(N)
+    sig1 = np.empty((3, 3))
+    eps1 = np.empty((3, 3))
+    slip1 = np.empty(N)
+    ds = np.empty(6)
+    deps = np.empty(6)
     to_mandel3(sig, sM)
     to_mandel3(eps, eM)
     _matvec_add(P, sM, Q, eM, goal0)
@@ -1258,35 +1423,13 @@ def substep_kernel(
             rhs[i] = (goal0[i] + r[i] * dt * (t_done + h)) - cur[i]
         dfe = dfe_dt * dt * h
         try:
-            (status, why, sig1, eps1, e1, slip1, err, factor, it, resid, ds, deps, util) = (
-                integrate_kernel(
-                    normals,
-                    s,
-                    t,
-                    w,
-                    c,
-                    sig,
-                    eps,
-                    e,
-                    fe,
-                    slip,
-                    P,
-                    Q,
-                    rhs,
-                    dfe,
-                    stol,
-                    eps_abs,
-                    newton_tol,
-                    newton_max_iter,
-                    e_tol,
-                    e_max_iter,
-                    newton_accept,
-                )
-            )
+            status, why, e1, _err, factor, it, resid, _util = _integrate(
+                normals, s, t, w, c, sig, eps, e, fe, slip, P, Q, rhs, dfe, stol, eps_abs,
+                newton_tol, newton_max_iter, e_tol, e_max_iter, newton_accept, ws, sig1, eps1,
+                slip1, ds, deps,
+            )  # fmt: skip
         except Exception:  # integrate_safe: floating-point trouble is a failure
-            status, why, factor = ST_FAILED, NONFINITE, 0.25
-            it, resid, ds, deps = 0, np.inf, np.zeros(6), np.zeros(6)
-            sig1, eps1, e1, slip1 = sig, eps, e, slip
+            status, why, e1, factor, it, resid = ST_FAILED, NONFINITE, e, 0.25, 0, np.inf
         n_sub += 1
         if status == ST_FAILED or (status == ST_UNRELIABLE and h > h_min):
             rejected += 1
@@ -1316,10 +1459,10 @@ def substep_kernel(
         d2w_a[n] = d2w
         nrm_a[n] = d2w / nrm if nrm > 0 else 0.0
         fe = fe + dfe
-        sig = sig1
-        eps = eps1
+        copy_into(sig, sig1)
+        copy_into(eps, eps1)
         e = e1
-        slip = slip1
+        copy_into(slip, slip1)
         sig_a[n] = sig
         eps_a[n] = eps
         e_a[n] = e
