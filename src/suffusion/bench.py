@@ -442,6 +442,26 @@ def _substeps(result) -> int:
     return int(sum(d.get("substeps", 0) for d in result.diagnostics))
 
 
+def _triaxial_compiled_ms(repeats: int) -> float:
+    """Best time of the compiled call (``batch_fast.run_history``) the fast backend's
+    run_programme makes for the benchmark triaxial: the same history, without the
+    result built from it in Python."""
+    from . import batch_fast
+    from .material_point import MaterialPoint
+
+    prog = triaxial_programme("fast")
+    mp = MaterialPoint(prog.material, prog.settings.rule, "fast")
+    sa, sr = prog.initial.stresses_kPa
+    state = mp.initial_state(np.diag([sr, sr, sa]) * KPA, prog.initial.e, prog.initial.fe)
+    batch_fast.run_history(prog, mp.rule, mp.constants, state)  # warm-up
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        batch_fast.run_history(prog, mp.rule, mp.constants, state)
+        best = min(best, time.perf_counter() - t0)
+    return best * 1e3
+
+
 def measure_triaxial(repeats_fast: int, repeats_ref: int) -> dict:
     from .driver import run_programme
 
@@ -465,6 +485,9 @@ def measure_triaxial(repeats_fast: int, repeats_ref: int) -> dict:
             sum(d.get("rejected", 0) for d in res.diagnostics)
         )
     out["triaxial_speedup"] = out["triaxial_reference_ms"] / out["triaxial_fast_ms"]
+    # the same fast run split: its one compiled call, the rest is Python (set-up, rows)
+    out["triaxial_fast_compiled_ms"] = _triaxial_compiled_ms(repeats_fast)
+    out["triaxial_fast_python_ms"] = out["triaxial_fast_ms"] - out["triaxial_fast_compiled_ms"]
     out["triaxial_increments"] = out["triaxial_fast_increments"]
     out["triaxial_substeps"] = out["triaxial_fast_substeps"]
     out["triaxial_us_per_substep_fast"] = out["triaxial_fast_ms"] * 1e3 / out["triaxial_substeps"]
@@ -854,7 +877,9 @@ def print_table(res: dict, stream=None) -> None:
     w(
         f"  triaxial: {res['triaxial_increments']} increments, {res['triaxial_substeps']} "
         f"substeps, {res['triaxial_fast_newton_iterations']} Newton iterations (fast); "
-        f"{_fmt(res['triaxial_us_per_substep_fast'])} us per substep\n\n"
+        f"{_fmt(res['triaxial_us_per_substep_fast'])} us per substep; of the fast run, the "
+        f"compiled call {_fmt(res['triaxial_fast_compiled_ms'])} ms, Python (set-up, rows) "
+        f"{_fmt(res['triaxial_fast_python_ms'])} ms\n\n"
     )
     n = res["batch_n_tests"]
     w(
