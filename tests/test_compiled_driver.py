@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import warnings
 
-import numpy as np
 import pytest
 
 import suffusion as sf
@@ -210,8 +209,7 @@ def test_every_path_of_the_history_is_exercised():
     seen = set()
     for p in CASES.values():
         mp = MaterialPoint(p.material, p.settings.rule, "fast")
-        sa, sr = p.initial.stresses_kPa
-        st = mp.initial_state(np.diag([sr, sr, sa]) * 1e3, p.initial.e, p.initial.fe)
+        st = mp.initial_state(p.initial.stress_tensor, p.initial.e, p.initial.fe)
         h = bf.run_history(p, mp.rule, mp.constants, st)
         for op in h.ops:
             if op[bf.X_CODE] == bf.OP_EVENT:

@@ -366,3 +366,12 @@ def test_erosion_close_to_the_plastic_limit_integrates_to_the_cap():
         assert res.status == "cap_hit", (backend, res.status, [e.kind for e in res.events])
         assert res.diagnostics[1]["substeps"] < 1000
         assert res["fe"][-1] > 0.3
+
+
+def test_initial_stress_tensor_is_the_given_stresses_in_pascal_axis_3_axial():
+    from suffusion.programme import Initial
+
+    iso = Initial.from_dict({"p_kPa": 300.0, "e": 0.4}).stress_tensor
+    assert np.array_equal(iso, np.diag([3.0e5, 3.0e5, 3.0e5]))
+    aniso = Initial.from_dict({"sigma_a_kPa": 450.0, "sigma_r_kPa": 200.0, "e": 0.4})
+    assert np.array_equal(aniso.stress_tensor, np.diag([2.0e5, 2.0e5, 4.5e5]))

@@ -987,8 +987,7 @@ def _pack(progs: list[Programme], rule=None, points=None):
             fe0[i] = state.fe
             slip0[i] = state.slip
         else:
-            sa, sr = prog.initial.stresses_kPa
-            sig = np.diag([sr, sr, sa]) * KPA
+            sig = prog.initial.stress_tensor
             sig0[i] = sig
             e0[i] = prog.initial.e
             fe0[i] = prog.initial.fe

@@ -451,8 +451,8 @@ def _triaxial_compiled_ms(repeats: int) -> float:
 
     prog = triaxial_programme("fast")
     mp = MaterialPoint(prog.material, prog.settings.rule, "fast")
-    sa, sr = prog.initial.stresses_kPa
-    state = mp.initial_state(np.diag([sr, sr, sa]) * KPA, prog.initial.e, prog.initial.fe)
+    ini = prog.initial
+    state = mp.initial_state(ini.stress_tensor, ini.e, ini.fe)
     batch_fast.run_history(prog, mp.rule, mp.constants, state)  # warm-up
     best = math.inf
     for _ in range(repeats):

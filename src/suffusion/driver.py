@@ -278,9 +278,8 @@ def run_programme(
     mat = programme.material
     if mp is None:
         mp = MaterialPoint(mat, s.rule, s.backend)
-    sa, sr = programme.initial.stresses_kPa
-    sigma0 = np.diag([sr, sr, sa]) * KPA
-    state = mp.initial_state(sigma0, programme.initial.e, programme.initial.fe)
+    ini = programme.initial
+    state = mp.initial_state(ini.stress_tensor, ini.e, ini.fe)
     result = Result(programme)
     if mp.utilisation(state) >= 1.0:
         raise ProgrammeError(

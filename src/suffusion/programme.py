@@ -15,6 +15,8 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
+import numpy as np
+
 from .errors import ProgrammeError, SettingsError
 from .material import Material, get_preset
 
@@ -407,6 +409,13 @@ class Initial:
         if self.p_kPa is not None:
             return float(self.p_kPa), float(self.p_kPa)
         return float(self.sigma_a_kPa), float(self.sigma_r_kPa)
+
+    @property
+    def stress_tensor(self) -> np.ndarray:
+        """The initial effective stress as a 3x3 tensor in Pa (SI, as the model works):
+        diag(sigma_r, sigma_r, sigma_a), axis 3 axial."""
+        sa, sr = self.stresses_kPa
+        return np.diag([sr, sr, sa]) * 1.0e3
 
     @classmethod
     def from_dict(cls, d: dict) -> Initial:
