@@ -157,13 +157,19 @@ def interlocking_friction(e, p, c):
 
 
 @_leaf
+def force_scale(xi, c):
+    """3 l^2 / xi, the factor of (s13) from the traction sigma . n to the contact force."""
+    return 3.0 * (c[C_L] * c[C_L]) / xi
+
+
+@_leaf
 def contact_forces(sigma, xi, normals, s, t, c, fn, fs, ft):
     """Mean contact force of each plane from stress (static hypothesis), (s13).
 
     f_alpha = (3 l^2 / xi) sigma . n_alpha; writes (f_n, f_s, f_t) (local frame) of every
     plane into fn, fs, ft.
     """
-    scale = 3.0 * (c[C_L] * c[C_L]) / xi
+    scale = force_scale(xi, c)
     for a in range(normals.shape[0]):
         # traction_j = n_i sigma_ij (sigma symmetric)
         tr0 = (
@@ -364,7 +370,7 @@ def _prepare_end(sigma1, normals, s, t, c, work):
 def _end_force_scale(e1, c):
     """The end forces of an increment are sc b, with b = sigma1.n, sc = 3 l^2/xi(e1) (s13);
     returns sc and (sc/(G_g l^2))^n, the factor of :func:`scaled_hertz_mindlin_ratio`."""
-    sc = 3.0 * (c[C_L] * c[C_L]) / contact_density(e1, c)
+    sc = force_scale(contact_density(e1, c), c)
     return sc, array_power(sc / (c[C_GG] * (c[C_L] * c[C_L])), c[C_N])
 
 
@@ -694,7 +700,7 @@ def _tangent_of_rows(normals, s, t, w, c, sigma, e, work, at_end, has_active, ac
         scale, ratio_scale = _end_force_scale(e, c)
         r_f, f_scale, r_ratio = W_BN1, scale, W_BPOW1
     else:
-        scale = 3.0 * (lc * lc) / contact_density(e, c)
+        scale = force_scale(contact_density(e, c), c)
         r_f, f_scale, r_ratio, ratio_scale = W_FN0, 1.0, W_RATIO0, 1.0
     tan_p, n_kp, beta, kp_press, k_e = _tangent_couplings(e, p, c)
     M2[:, :] = 0.0
