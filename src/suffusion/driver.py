@@ -705,14 +705,12 @@ class _HistoryRows:
         self.sig = h[:, bf.H_SIG : bf.H_SIG + 9].reshape(-1, 3, 3)
         self.eps = h[:, bf.H_EPS : bf.H_EPS + 9].reshape(-1, 3, 3)
         self.rows = h.tolist()
-        # the columns of a row
-        self.cols = (bf.H_SIG, bf.H_EPS, bf.H_E, bf.H_FE, bf.H_DSIG, bf.H_DEPS, bf.H_HASD)
-        self.cols += (bf.H_UTIL, bf.H_STEP)
+        self.bf = bf  # its H_* columns of a row (imported here: it needs Numba)
 
     def state(self, i: int) -> State:
         """The state of row i (sigma, eps, e, fe; no slip: a row needs none)."""
-        h, c_e, c_fe = self.rows[i], self.cols[2], self.cols[3]
-        return State(self.sig[i], self.eps[i], h[c_e], h[c_fe], _NO_SLIP)
+        h, bf = self.rows[i], self.bf
+        return State(self.sig[i], self.eps[i], h[bf.H_E], h[bf.H_FE], _NO_SLIP)
 
 
 class _StepRows:
@@ -726,19 +724,16 @@ class _StepRows:
     def __call__(self, i: int) -> dict:
         r = self.rows.get(i)
         if r is None:
-            c_sig, c_eps, c_e, c_fe, c_dsig, c_deps, c_hasd, c_util, c_step = self.hv.cols
-            h = self.hv.rows[i]
-            if h[c_step] != self.i_step:
-                raise _Mismatch(f"row {i} of step {h[c_step]:g} used in step {self.i_step}")
-            sig, eps = h[c_sig : c_sig + 9], h[c_eps : c_eps + 9]
+            h, bf = self.hv.rows[i], self.hv.bf
+            if h[bf.H_STEP] != self.i_step:
+                raise _Mismatch(f"row {i} of step {h[bf.H_STEP]:g} used in step {self.i_step}")
+            sig, eps = h[bf.H_SIG : bf.H_SIG + 9], h[bf.H_EPS : bf.H_EPS + 9]
             d_sig = d_eps = None
-            if h[c_hasd]:
-                d_sig, d_eps = h[c_dsig : c_dsig + 9], h[c_deps : c_deps + 9]
+            if h[bf.H_HASD]:
+                d_sig, d_eps = h[bf.H_DSIG : bf.H_DSIG + 9], h[bf.H_DEPS : bf.H_DEPS + 9]
             u = _u_of(self.step, sig, self.base_p, self.base_q)
-            kind, util = self.step.kind, h[c_util]
-            r = row_from_values(
-                self.i_step, kind, sig, eps, h[c_e], h[c_fe], u, d_sig, d_eps, 0.0, util
-            )
+            kind, util, e, fe = self.step.kind, h[bf.H_UTIL], h[bf.H_E], h[bf.H_FE]
+            r = row_from_values(self.i_step, kind, sig, eps, e, fe, u, d_sig, d_eps, 0.0, util)
             self.rows[i] = r
         return r
 
