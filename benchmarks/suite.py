@@ -361,7 +361,7 @@ def _kernel_loop():
                 acc += K.integrate_kernel(
                     n, s, t, w, c, sig, eps, e, 0.0, slip, P, Q, r, 0.0, 1e-4, 1e-5, 1e-10, 30,
                     1e-13, 60, 1e-6, 4,
-                )[4]  # fmt: skip
+                ).e1  # fmt: skip
         return acc
 
     return loop

@@ -42,6 +42,7 @@ calls, and the Python wrappers at the end only pack and unpack for them.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -1100,13 +1101,33 @@ def _fail(why, e0):
     return ST_FAILED, why, e0, np.inf, _contract.STEP_FACTOR_FAILED, 0, np.inf, 1.0
 
 
+class KernelOutcome(NamedTuple):
+    """What :func:`integrate_kernel` returns for one increment (SI: stresses in Pa). On
+    failure (``status == ST_FAILED``) only ``status`` and ``reason`` are meaningful."""
+
+    status: int  # ST_OK, ST_UNRELIABLE, ST_FAILED
+    reason: int  # a code of REASONS
+    sigma1: np.ndarray  # (3, 3)
+    eps1: np.ndarray  # (3, 3)
+    e1: float
+    slip1: np.ndarray  # (N,)
+    error: float
+    step_factor: float
+    iterations: int
+    residual: float
+    dsigma_M: np.ndarray  # (6,) Mandel
+    deps_M: np.ndarray  # (6,) Mandel
+    utilisation: float
+
+
 @_jit
 def _failed(why, e0, N):
     """The outcome of :func:`integrate_kernel` for a failed increment (reason ``why``)."""
     z6 = np.zeros(6)
     z33 = np.zeros((3, 3))
     f = _contract.STEP_FACTOR_FAILED
-    return ST_FAILED, why, z33, z33, e0, np.zeros(N), np.inf, f, 0, np.inf, z6, z6, 1.0
+    return KernelOutcome(ST_FAILED, why, z33, z33, e0, np.zeros(N), np.inf, f, 0, np.inf, z6,
+                         z6, 1.0)  # fmt: skip
 
 
 # the work arrays of one increment (_workspace, _integrate), by shape: rows of the
@@ -1384,8 +1405,8 @@ def integrate_kernel(
     floating-point error (under ``integrate_safe``'s errstate) or produce a non-finite
     state, the reason is NONFINITE (checked explicitly).
 
-    Returns (status, reason, sigma1, eps1, e1, slip1, err, factor, iterations, residual,
-    dsigma_M, deps_M, utilisation); on failure only status and reason are meaningful.
+    Returns a :class:`KernelOutcome`; on failure only its status and reason are
+    meaningful.
     """
     N = normals.shape[0]
     sig1 = np.empty((3, 3))
@@ -1400,7 +1421,8 @@ def integrate_kernel(
     )  # fmt: skip
     if status == ST_FAILED:
         return _failed(why, e0, N)
-    return status, OK, sig1, eps1, e1, slip1, err, factor, it, resid, ds, deps, util
+    return KernelOutcome(status, OK, sig1, eps1, e1, slip1, err, factor, it, resid, ds, deps,
+                         util)  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------
@@ -1524,37 +1546,45 @@ def make_integrate(rule: IntegrationRule, constants: ref.Constants):
         newton_stall_window=4,
     ):
         fe1 = state.fe + inc.dfe
-        (status, why, sig1, eps1, e1, slip1, err, factor, it, resid, ds, deps, util) = (
-            integrate_kernel(
-                n,
-                s,
-                t,
-                w,
-                c,
-                _f64(state.sigma),
-                _f64(state.eps),
-                float(state.e),
-                float(state.fe),
-                _f64(state.slip),
-                _f64(inc.P),
-                _f64(inc.Q),
-                _f64(inc.r),
-                float(inc.dfe),
-                float(stol),
-                float(eps_abs),
-                float(newton_tol),
-                int(newton_max_iter),
-                float(e_tol),
-                int(e_max_iter),
-                float(newton_accept),
-                int(newton_stall_window),
-            )
+        o = integrate_kernel(
+            n,
+            s,
+            t,
+            w,
+            c,
+            _f64(state.sigma),
+            _f64(state.eps),
+            float(state.e),
+            float(state.fe),
+            _f64(state.slip),
+            _f64(inc.P),
+            _f64(inc.Q),
+            _f64(inc.r),
+            float(inc.dfe),
+            float(stol),
+            float(eps_abs),
+            float(newton_tol),
+            int(newton_max_iter),
+            float(e_tol),
+            int(e_max_iter),
+            float(newton_accept),
+            int(newton_stall_window),
         )
-        if status == ST_FAILED:
-            return failed_outcome(state, REASONS[why])
-        new_state = ref.State(sig1, eps1, e1, fe1, slip1, None)
+        if o.status == ST_FAILED:
+            return failed_outcome(state, REASONS[o.reason])
+        new_state = ref.State(o.sigma1, o.eps1, o.e1, fe1, o.slip1, None)
         return Outcome(
-            new_state, None, STATUSES[status], "", err, factor, it, resid, ds, deps, util
+            new_state,
+            None,
+            STATUSES[o.status],
+            "",
+            o.error,
+            o.step_factor,
+            o.iterations,
+            o.residual,
+            o.dsigma_M,
+            o.deps_M,
+            o.utilisation,
         )
 
     return integrate

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from ..contract import ST_FAILED
 from ..kernels import REASONS, integrate_kernel
 
 __all__ = ["REASONS", "oedometric_batch"]
@@ -59,7 +60,7 @@ def oedometric_batch(
     for k in range(n):
         r = np.zeros(6)
         r[2] = dsv[k]
-        st, wh, sg, ep, ee, sl, err, fac, it, res, dsk, dek, ut = integrate_kernel(
+        o = integrate_kernel(
             normals,
             s,
             t,
@@ -83,15 +84,15 @@ def oedometric_batch(
             newton_accept,
             newton_stall_window,
         )
-        status[k] = st
-        why[k] = wh
-        factor[k] = fac
-        if st != 2:
-            sig1[k] = sg
-            eps1[k] = ep
-            e1[k] = ee
-            slip1[k] = sl
-            ds[k] = dsk
-            de[k] = dek
-            util[k] = ut
+        status[k] = o.status
+        why[k] = o.reason
+        factor[k] = o.step_factor
+        if o.status != ST_FAILED:
+            sig1[k] = o.sigma1
+            eps1[k] = o.eps1
+            e1[k] = o.e1
+            slip1[k] = o.slip1
+            ds[k] = o.dsigma_M
+            de[k] = o.deps_M
+            util[k] = o.utilisation
     return sig1, eps1, e1, slip1, status, why, ds, de, util, factor
