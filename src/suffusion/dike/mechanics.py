@@ -18,8 +18,12 @@ increment with the total strain increment of the iterate (no path dependence ins
 increment), assembles the internal force and the consistent tangent
 K = int B^T D B (D the points' d sigma / d eps, non-symmetric for a non-associated law) and
 solves with SuperLU. A backtracking line search on the residual norm (Armijo, halving) guards
-each update; an increment that does not converge in ``max_iterations`` or whose points fail
-is cut in half (:meth:`Mechanics.advance`) down to ``min_step_fraction``; below it the
+each update; an increment that does not converge in ``max_iterations``, whose points fail,
+or whose Newton iterations stall (the best residual norm of the last ``stall_iterations``
+iterations not below half the best before them: the sliding planes of the contact-plane model
+switch between loading and unloading from one iterate to the next and the iterates cycle) is
+cut in half (an attempt at the smallest fraction is never abandoned on a stall: it has all
+``max_iterations``) (:meth:`Mechanics.advance`) down to ``min_step_fraction``; below it the
 increment has no equilibrium found, which the time loop reports as diffuse failure.
 """
 
@@ -89,6 +93,9 @@ class NewtonSettings:
     max_iterations: int = 25
     min_step_fraction: float = 1.0 / 64.0
     line_search_min: float = 1.0 / 16.0
+    #: an attempt is abandoned (and the increment cut back) when the best residual of its
+    #: last ``stall_iterations`` iterations is not below half the best before them
+    stall_iterations: int = 10
 
 
 @dataclass
@@ -100,10 +107,21 @@ class StepInfo:
     iterations: list = field(default_factory=list)
     residuals: list = field(default_factory=list)  # relative norms, per sub-increment
     cutbacks: int = 0
+    #: Newton iterations spent in attempts that were abandoned (cut back)
+    failed_iterations: int = 0
     done: float = 1.0  # fraction of the increment reached (< 1 if it failed)
     t_material: float = 0.0
     t_assembly: float = 0.0
     t_solve: float = 0.0
+
+
+def _stalled(hist: list, window: int) -> bool:
+    """True if the best of the last ``window`` residual norms of ``hist`` (the first the
+    start of the attempt) is not below half the best before them: the iterates cycle
+    instead of converging, and more iterations only cost material integrations."""
+    if window <= 0 or len(hist) <= window + 1 or hist[-1] <= 0.5 * min(hist[:-1]):
+        return False
+    return min(hist[-window:]) > 0.5 * min(hist[:-window])
 
 
 class Mechanics:
@@ -277,8 +295,10 @@ class Mechanics:
         return self.internal_force(self.gather(ups, "stress_kPa", (3, 3))) - f_ext, ups
 
     # ------------------------------------------------------------------ Newton
-    def newton(self, states, f_ext, dfe, info: StepInfo, du0=None):
-        """Solve R(du) = 0 from `states`; returns (converged, du, updates, residual history)."""
+    def newton(self, states, f_ext, dfe, info: StepInfo, du0=None, stall: bool = True):
+        """Solve R(du) = 0 from `states`; returns (converged, du, updates, residual history).
+        ``stall``: abandon the attempt when its iterations stall (:func:`_stalled`); off for
+        the last attempt before the cut-back floor, which has all ``max_iterations``."""
         s = self.settings
         free = self.free
         du = np.zeros(self.basis.N) if du0 is None else du0.copy()
@@ -317,6 +337,8 @@ class Mechanics:
                 alpha *= 0.5
             du, R, ups = trial, R1, ups1
             hist.append(n1)
+            if stall and _stalled(hist, s.stall_iterations):
+                return False, du, ups, hist
         return hist[-1] <= s.tolerance, du, ups, hist
 
     def advance(self, u, f_start, f_end, dfe_total, info: StepInfo | None = None):
@@ -329,7 +351,10 @@ class Mechanics:
         while done < 1.0 - 1e-12:
             s = min(size, 1.0 - done)
             f = f_start + (done + s) * (f_end - f_start)
-            ok, du, ups, hist = self.newton(self.states, f, s * dfe_total, info)
+            # the last attempt before the floor is not abandoned on a stall: the verdict
+            # "no equilibrium" is given only after all max_iterations at the smallest step
+            last = 0.5 * s < self.settings.min_step_fraction
+            ok, du, ups, hist = self.newton(self.states, f, s * dfe_total, info, stall=not last)
             if ok:
                 self.states = [up.states for up in ups]
                 u = u + du
@@ -347,6 +372,7 @@ class Mechanics:
                     info.residuals.append(hist)
                     self.last_failed = (ups, du)
                     return u, info
+                info.failed_iterations += len(hist) - 1
         self.last_updates = ups
         return u, info
 

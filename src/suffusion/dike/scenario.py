@@ -539,6 +539,7 @@ def run_scenario(sc: Scenario, progress=None) -> DikeResult:
             "newton_iterations": int(sum(info.iterations)),
             "residual_final": float(info.residuals[-1][-1]) if info.residuals else 0.0,
             "cutbacks": info.cutbacks,
+            "newton_iterations_abandoned": info.failed_iterations,
             "d2W_negative_fraction": frac_all,
             "d2W_negative_fraction_sand": frac_sand,
             "lambda_min_norm": lam if math.isfinite(lam) else "",
@@ -553,6 +554,7 @@ def run_scenario(sc: Scenario, progress=None) -> DikeResult:
                 "iterations": info.iterations,
                 "residual_norms": info.residuals,
                 "cutbacks": info.cutbacks,
+                "iterations_abandoned": info.failed_iterations,
             }
         )
         label = None
@@ -665,6 +667,9 @@ def run_scenario(sc: Scenario, progress=None) -> DikeResult:
     res.timings["total_s"] = time.perf_counter() - t_start
     res.timings["steps"] = len(res.rows)
     res.timings["newton_iterations"] = int(sum(r["newton_iterations"] for r in res.rows))
+    res.timings["newton_iterations_abandoned"] = int(
+        sum(r["newton_iterations_abandoned"] for r in res.rows)
+    )
     if stab is not None:
         res.timings["eigen_estimates"] = stab.estimates
         res.timings["eigen_shift_invert"] = stab.exact_solves
