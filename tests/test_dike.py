@@ -241,6 +241,86 @@ def test_newton_converges_quadratically():
         assert b <= 50.0 * a * a, hist
 
 
+def test_newton_converges_quadratically_with_the_chang_hicher_sand():
+    """The same with the sand as the contact-plane model through suffusion.points (one
+    substep per increment, as the dike uses it): its tangent is the algorithmic one
+    (docs/points.md), so Newton is quadratic near the solution here too."""
+    from suffusion.dike.laws import ChangHicher
+
+    g = geo.Geometry(dx_m=3.0, dy_m=1.5, height_m=6.0, slope_downstream=2.0)
+    weak = DruckerPrager(2e4, 0.3, phi_deg=22.0, cohesion_kPa=2.0, beta=0.2)
+    cover = DruckerPrager(1e4, 0.3, phi_deg=20.0, cohesion_kPa=3.0, beta=0.2)
+    sand = ChangHicher()
+    laws = [weak, cover, sand]
+    mech = Mechanics(geo.build_mesh(g), laws, [18.0, 17.0, 21.0])
+    y = mech.xy_pts[1][mech.foundation_pts].reshape(-1, mech.nq)
+    p = -GAMMA_W_KN_M3 * y
+    mech.initial_states_k0(
+        [0.5, 0.9, 0.3], [0.0] * 3, p, [oedometric_k0(w) for w in laws]
+    )
+    f1 = mech.external_load(p, 0.0, 0.0, dike_factor=1.0)
+    ok, du, ups, hist = mech.newton(mech.states, f1, np.zeros(mech.npts), StepInfo())
+    assert ok and len(hist) >= 3, hist
+    r = np.array(hist)
+    pairs = [(a, b) for a, b in zip(r[:-1], r[1:], strict=True) if a < 1e-3 and b > 1e-15]
+    assert pairs, hist
+    # the constant is the problem's (here about 45 at the last pair, 2 before it); 200 still
+    # separates quadratic from linear convergence: at r_k ~ 5e-7 it allows a reduction by no
+    # less than 1e4, which no iteration with a non-algorithmic tangent makes
+    for a, b in pairs:
+        assert b <= 200.0 * a * a, hist
+
+
+def test_newton_stall_rule_spares_converging_attempts_and_stops_cycling_ones():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from suffusion.dike.mechanics import NewtonSettings, _stalled
+
+    w = NewtonSettings().stall_iterations
+    # quadratic convergence (the Drucker-Prager test above) never stalls
+    quad = [1e-1]
+    while quad[-1] > 1e-14:
+        quad.append(quad[-1] ** 2)
+        assert not _stalled(quad, w)
+    # a real cycle (the eroded example's flood step on the small mesh): with a window of six
+    # the best of the last six iterations is not below half the best before them; with the
+    # default window (longer) the same residuals are not yet a stall
+    cycle = [4.0e-3, 9.4e-4, 5.7e-4, 4.9e-4, 3.4e-4, 3.2e-4, 1.3e-3, 6.1e-4, 5.4e-4, 4.6e-4,
+             3.0e-4, 2.8e-4, 1.3e-3]  # fmt: skip
+    flags = [_stalled(cycle[: k + 1], 6) for k in range(len(cycle))]
+    assert flags[-1] and not any(flags[:7])
+    assert w > 6 and not _stalled(cycle, w)
+    assert _stalled(cycle + [2.9e-4] * (w - 1), w)
+    assert not _stalled(cycle, 0)  # window 0: the rule is off
+
+    @settings(max_examples=200, deadline=None)
+    @given(
+        st.floats(1e-6, 1.0),
+        st.floats(0.01, 0.85),
+        st.integers(1, 24),
+        st.lists(st.floats(0.0, 1.0), min_size=24, max_size=24),
+    )
+    def linear(r0, rate, n, noise):
+        # a residual falling at least by `rate` per iteration halves within six iterations
+        # (0.85**6 < 0.5), so within the window: however it wobbles below that envelope, the
+        # attempt goes on
+        h = [r0]
+        for k in range(n):
+            h.append(r0 * rate ** (k + 1) * (0.5 + 0.5 * noise[k]) ** (k == n - 1))
+        assert not _stalled(h, w)
+
+    @settings(max_examples=200, deadline=None)
+    @given(st.lists(st.floats(1e-6, 1.0), min_size=2, max_size=12), st.floats(1.0, 10.0))
+    def cycling(head, over):
+        # a window of iterations none of which gets below half the best before them: stalled
+        best = min(head)
+        assert _stalled(head + [0.5 * best * over * (1 + 1e-9)] * w, w)
+
+    linear()
+    cycling()
+
+
 # --------------------------------------------------------------------------- mesh convergence
 def test_crest_settlement_converges_with_the_mesh():
     """Elastic dike built on an elastic foundation: the crest settlement on three meshes
@@ -350,11 +430,15 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys):
 # eigenvalue of the symmetric tangent turns negative) while the intact one keeps it, for both
 # values of the low-stress setting (the apparent cohesion of the cover and of the dike body);
 # docs/dike.md gives the margins (the intact one's own limit is one to two steps higher).
+# The coarse mesh carries more than the example's own (on which the eroded foundation fails
+# below the examples' 4.2 m peak and the intact one holds it, docs/dike.md): its flood goes
+# on to 5.0 m, between the two cases' limits on this mesh.
 SMALL = {
     "geometry.dx_m": 4.0,
     "geometry.dy_m": 1.0,
     "geometry.dy_sand_m": 2.5,
     "erosion.steps": 3,
+    "flood.peak_level_m": 5.0,
 }
 
 
