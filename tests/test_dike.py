@@ -255,9 +255,7 @@ def test_newton_converges_quadratically_with_the_chang_hicher_sand():
     mech = Mechanics(geo.build_mesh(g), laws, [18.0, 17.0, 21.0])
     y = mech.xy_pts[1][mech.foundation_pts].reshape(-1, mech.nq)
     p = -GAMMA_W_KN_M3 * y
-    mech.initial_states_k0(
-        [0.5, 0.9, 0.3], [0.0] * 3, p, [oedometric_k0(w) for w in laws]
-    )
+    mech.initial_states_k0([0.5, 0.9, 0.3], [0.0] * 3, p, [oedometric_k0(w) for w in laws])
     f1 = mech.external_load(p, 0.0, 0.0, dike_factor=1.0)
     ok, du, ups, hist = mech.newton(mech.states, f1, np.zeros(mech.npts), StepInfo())
     assert ok and len(hist) >= 3, hist
