@@ -319,6 +319,47 @@ def test_newton_stall_rule_spares_converging_attempts_and_stops_cycling_ones():
     cycling()
 
 
+def _fake_newton(mech, ok_up_to):
+    """A stand-in for Mechanics.newton that converges when the sub-increment fraction (read
+    off the erosion increment, dfe_total = 1) is at most ``ok_up_to``; records each attempt."""
+    from types import SimpleNamespace
+
+    tried = []
+
+    def newton(states, f, dfe, info, du0=None, stall=True):
+        s = float(dfe[0])
+        tried.append((s, stall))
+        ok = s <= ok_up_to + 1e-12
+        return ok, np.zeros(1), [SimpleNamespace(states=states[0])], [1.0, 0.0 if ok else 0.5]
+
+    mech.newton = newton
+    return tried
+
+
+def test_cutback_halves_regrows_and_spares_the_last_attempt_from_the_stall_rule():
+    from suffusion.dike.mechanics import NewtonSettings
+
+    mech = Mechanics.__new__(Mechanics)
+    mech.settings = NewtonSettings()
+    mech.states = [None]
+    z, one = np.zeros(1), np.ones(1)
+    tried = _fake_newton(mech, 0.25)
+    u, info = mech.advance(z, z, one, one)
+    sizes = [s for s, _ in tried]
+    # halved on failure, doubled after a success, the last one clipped to what is left
+    assert sizes == [1.0, 0.5, 0.25, 0.5, 0.25, 0.5, 0.25, 0.25]
+    accepted = [s for s in sizes if s <= 0.25]
+    assert info.converged and info.cutbacks == len(sizes) - len(accepted)
+    assert sum(accepted) == pytest.approx(1.0)
+    # nothing converges: halved to the floor, and only the last attempt may not stall
+    tried = _fake_newton(mech, 0.0)
+    u, info = mech.advance(z, z, one, one)
+    floor = mech.settings.min_step_fraction
+    assert not info.converged and info.done == 0.0
+    assert [s for s, _ in tried] == [2.0**-k for k in range(int(round(-np.log2(floor))) + 1)]
+    assert [st for _, st in tried] == [True] * (len(tried) - 1) + [False]
+
+
 # --------------------------------------------------------------------------- mesh convergence
 def test_crest_settlement_converges_with_the_mesh():
     """Elastic dike built on an elastic foundation: the crest settlement on three meshes
