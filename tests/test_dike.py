@@ -192,10 +192,11 @@ def test_k0_procedure_is_in_equilibrium():
 
 
 # --------------------------------------------------------------------------- Newton
-def _plastic_dike():
+def _plastic_dike(sand=None):
     g = geo.Geometry(dx_m=3.0, dy_m=1.5, height_m=6.0, slope_downstream=2.0)
     weak = DruckerPrager(2e4, 0.3, phi_deg=22.0, cohesion_kPa=2.0, beta=0.2)
-    laws = [weak, DruckerPrager(1e4, 0.3, phi_deg=20.0, cohesion_kPa=3.0, beta=0.2), _sand_dp()]
+    cover = DruckerPrager(1e4, 0.3, phi_deg=20.0, cohesion_kPa=3.0, beta=0.2)
+    laws = [weak, cover, sand if sand is not None else _sand_dp()]
     mech = Mechanics(geo.build_mesh(g), laws, [18.0, 17.0, 21.0])
     y = mech.xy_pts[1][mech.foundation_pts].reshape(-1, mech.nq)
     p = -GAMMA_W_KN_M3 * y
@@ -228,17 +229,22 @@ def test_tangent_matches_finite_differences_of_the_residual():
     assert abs(K - K2).max() <= 1e-9 * abs(K).max()
 
 
-def test_newton_converges_quadratically():
-    mech, f0, f1 = _plastic_dike()
-    info = StepInfo()
-    ok, du, ups, hist = mech.newton(mech.states, f1, np.zeros(mech.npts), info)
-    assert ok and len(hist) >= 3
+def _assert_quadratic(hist, below, C):
+    """Near the solution (relative residual < ``below``), r_{k+1} <= C r_k^2."""
+    assert len(hist) >= 3, hist
     r = np.array(hist)
-    # near the solution, r_{k+1} <= C r_k^2 (C of order one in these relative norms)
-    pairs = [(a, b) for a, b in zip(r[:-1], r[1:], strict=True) if a < 1e-2 and b > 1e-15]
+    pairs = [(a, b) for a, b in zip(r[:-1], r[1:], strict=True) if a < below and b > 1e-15]
     assert pairs, hist
     for a, b in pairs:
-        assert b <= 50.0 * a * a, hist
+        assert b <= C * a * a, hist
+
+
+def test_newton_converges_quadratically():
+    mech, f0, f1 = _plastic_dike()
+    ok, du, ups, hist = mech.newton(mech.states, f1, np.zeros(mech.npts), StepInfo())
+    assert ok, hist
+    # C of order one in these relative norms
+    _assert_quadratic(hist, 1e-2, 50.0)
 
 
 def test_newton_converges_quadratically_with_the_chang_hicher_sand():
@@ -247,26 +253,13 @@ def test_newton_converges_quadratically_with_the_chang_hicher_sand():
     (docs/points.md), so Newton is quadratic near the solution here too."""
     from suffusion.dike.laws import ChangHicher
 
-    g = geo.Geometry(dx_m=3.0, dy_m=1.5, height_m=6.0, slope_downstream=2.0)
-    weak = DruckerPrager(2e4, 0.3, phi_deg=22.0, cohesion_kPa=2.0, beta=0.2)
-    cover = DruckerPrager(1e4, 0.3, phi_deg=20.0, cohesion_kPa=3.0, beta=0.2)
-    sand = ChangHicher()
-    laws = [weak, cover, sand]
-    mech = Mechanics(geo.build_mesh(g), laws, [18.0, 17.0, 21.0])
-    y = mech.xy_pts[1][mech.foundation_pts].reshape(-1, mech.nq)
-    p = -GAMMA_W_KN_M3 * y
-    mech.initial_states_k0([0.5, 0.9, 0.3], [0.0] * 3, p, [oedometric_k0(w) for w in laws])
-    f1 = mech.external_load(p, 0.0, 0.0, dike_factor=1.0)
+    mech, f0, f1 = _plastic_dike(ChangHicher())
     ok, du, ups, hist = mech.newton(mech.states, f1, np.zeros(mech.npts), StepInfo())
-    assert ok and len(hist) >= 3, hist
-    r = np.array(hist)
-    pairs = [(a, b) for a, b in zip(r[:-1], r[1:], strict=True) if a < 1e-3 and b > 1e-15]
-    assert pairs, hist
+    assert ok, hist
     # the constant is the problem's (here about 45 at the last pair, 2 before it); 200 still
     # separates quadratic from linear convergence: at r_k ~ 5e-7 it allows a reduction by no
     # less than 1e4, which no iteration with a non-algorithmic tangent makes
-    for a, b in pairs:
-        assert b <= 200.0 * a * a, hist
+    _assert_quadratic(hist, 1e-3, 200.0)
 
 
 def test_newton_stall_rule_spares_converging_attempts_and_stops_cycling_ones():
