@@ -122,7 +122,7 @@ def main(argv: list[str]) -> int:
         "steps": t["steps"],
         "newton_iterations": t["newton_iterations"],
         "newton_iterations_per_step": round(t["newton_iterations"] / max(t["steps"], 1), 2),
-        "newton_iterations_abandoned": t.get("newton_iterations_abandoned", 0),
+        "newton_iterations_abandoned": t["newton_iterations_abandoned"],
         "material_s": round(t["material_s"], 2),
         "assembly_s": round(t["assembly_s"], 2),
         "linear_solve_s": round(t["solve_s"], 2),
@@ -130,9 +130,7 @@ def main(argv: list[str]) -> int:
         "eigen_estimates": t.get("eigen_estimates", 0),
         "eigen_shift_invert": t.get("eigen_shift_invert", 0),
         "newton_iterations_by_step": [r["newton_iterations"] for r in res.rows],
-        "newton_iterations_abandoned_by_step": [
-            r.get("newton_iterations_abandoned", 0) for r in res.rows
-        ],
+        "newton_iterations_abandoned_by_step": [r["newton_iterations_abandoned"] for r in res.rows],
         "seepage_s": round(t["seepage_s"], 2),
         "outputs_s": round(t_out, 2),
         "events": [

@@ -108,7 +108,7 @@ class StepInfo:
     residuals: list = field(default_factory=list)  # relative norms, per sub-increment
     cutbacks: int = 0
     #: Newton iterations spent in attempts that were abandoned (cut back)
-    failed_iterations: int = 0
+    iterations_abandoned: int = 0
     done: float = 1.0  # fraction of the increment reached (< 1 if it failed)
     t_material: float = 0.0
     t_assembly: float = 0.0
@@ -119,7 +119,7 @@ def _stalled(hist: list, window: int) -> bool:
     """True if the best of the last ``window`` residual norms of ``hist`` (the first the
     start of the attempt) is not below half the best before them: the iterates cycle
     instead of converging, and more iterations only cost material integrations."""
-    if window <= 0 or len(hist) <= window + 1 or hist[-1] <= 0.5 * min(hist[:-1]):
+    if window <= 0 or len(hist) <= window + 1:
         return False
     return min(hist[-window:]) > 0.5 * min(hist[:-window])
 
@@ -365,14 +365,14 @@ class Mechanics:
             else:
                 info.cutbacks += 1
                 size = 0.5 * s
-                if size < self.settings.min_step_fraction:
+                if last:
                     info.converged = False
                     info.done = done
                     info.iterations.append(len(hist) - 1)
                     info.residuals.append(hist)
                     self.last_failed = (ups, du)
                     return u, info
-                info.failed_iterations += len(hist) - 1
+                info.iterations_abandoned += len(hist) - 1
         self.last_updates = ups
         return u, info
 

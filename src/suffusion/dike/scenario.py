@@ -539,7 +539,7 @@ def run_scenario(sc: Scenario, progress=None) -> DikeResult:
             "newton_iterations": int(sum(info.iterations)),
             "residual_final": float(info.residuals[-1][-1]) if info.residuals else 0.0,
             "cutbacks": info.cutbacks,
-            "newton_iterations_abandoned": info.failed_iterations,
+            "newton_iterations_abandoned": info.iterations_abandoned,
             "d2W_negative_fraction": frac_all,
             "d2W_negative_fraction_sand": frac_sand,
             "lambda_min_norm": lam if math.isfinite(lam) else "",
@@ -554,7 +554,7 @@ def run_scenario(sc: Scenario, progress=None) -> DikeResult:
                 "iterations": info.iterations,
                 "residual_norms": info.residuals,
                 "cutbacks": info.cutbacks,
-                "iterations_abandoned": info.failed_iterations,
+                "iterations_abandoned": info.iterations_abandoned,
             }
         )
         label = None

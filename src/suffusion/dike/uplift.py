@@ -16,7 +16,7 @@ Appendix B): the head at which the effective vertical stress at the top of the p
 layer vanishes. It uses the seepage's heads only (no mechanics), so its level
 converges with the seepage mesh, which a finite-element failure at a Gauss point of a
 cohesionless sand under the cover does not (docs/dike.md, *The classical check: uplift of
-the cover*, and the caveat of *The headline scenario*).
+the cover*, and *How far the levels are mesh-converged*).
 """
 
 from __future__ import annotations
